@@ -1,0 +1,153 @@
+"""Actor-critic relative entropy policy search, AC-REPS (thesis §2.5, eq 2.18-2.21).
+
+Given Q(s_i, a_i) at the sampled state-action pairs (drawn from the sampling distribution q) and
+state features phi(s_i), minimise the dual g(eta, v) (eq 2.18); the weights w_i (eq 2.19) define
+p(s, a) proportional to q(s, a) w(s, a) with KL(p || q) <= epsilon. The new Gaussian policy is fitted
+by weighted regression (eq 2.20) and weighted covariance (eq 2.21).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from .lstd import check_finite
+
+
+def _check(q, phi_s, epsilon):
+    if not (np.isscalar(epsilon) and np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon: the KL bound must be a positive finite number, got {epsilon!r}")
+    q = check_finite("q_values", q).ravel()
+    phi_s = check_finite("phi_s", phi_s)
+    if q.size == 0:
+        raise ValueError("q_values: empty data (N = 0)")
+    if phi_s.ndim != 2 or phi_s.shape[0] != q.size:
+        raise ValueError(f"phi_s: expected ({q.size}, Ds), got shape {phi_s.shape}")
+    return q, phi_s
+
+
+def _softmax_terms(eta, v, q, phi_s):
+    """z_i = (Q_i - v^T phi_i) / eta, log-mean-exp L and normalised weights p (shift by the max)."""
+    delta = q - phi_s @ v
+    z = delta / eta
+    m = z.max()
+    e = np.exp(z - m)
+    s = e.sum()
+    lme = m + np.log(s / z.size)  # log (1/N) sum exp(z)
+    return delta, z, lme, e / s
+
+
+def reps_dual(eta, v, q, phi_s, epsilon):
+    """Dual g(eta, v) of AC-REPS (eq 2.18) and its analytic gradient.
+
+    g = eps*eta + v^T phi_bar + eta * log( 1/N sum_i exp((Q_i - v^T phi(s_i)) / eta) )
+    dg/deta = eps + log(1/N sum exp(z)) - sum_i p_i z_i,   z_i = (Q_i - v^T phi_i) / eta
+    dg/dv   = phi_bar - sum_i p_i phi_i,                   p_i = exp(z_i) / sum_j exp(z_j)
+    Returns (g, dg/deta, dg/dv). Log-sum-exp stable (shifted by max z).
+    """
+    q, phi_s = _check(q, phi_s, epsilon)
+    if not eta > 0:
+        raise ValueError(f"eta: must be positive, got {eta!r}")
+    v = np.asarray(v, dtype=float)
+    phi_bar = phi_s.mean(0)
+    delta, z, lme, p = _softmax_terms(eta, v, q, phi_s)
+    g = epsilon * eta + v @ phi_bar + eta * lme
+    d_eta = epsilon + lme - p @ z
+    d_v = phi_bar - p @ phi_s
+    return float(g), float(d_eta), d_v
+
+
+def reps_weights(eta, v, q, phi_s):
+    """Weights w_i proportional to exp((Q_i - v^T phi(s_i)) / eta) (eq 2.18/2.19), normalised to sum 1."""
+    q = np.asarray(q, dtype=float).ravel()
+    return _softmax_terms(eta, np.asarray(v, dtype=float), q, np.asarray(phi_s, dtype=float))[3]
+
+
+def kl_to_sampling(weights):
+    """KL(p || q) for p = w q on the samples (eq 2.19): sum_i p_i log(N p_i), p normalised."""
+    w = np.asarray(weights, dtype=float)
+    p = w / w.sum()
+    nz = p > 0
+    return float(np.sum(p[nz] * np.log(p.size * p[nz])))
+
+
+@dataclass
+class REPSResult:
+    weights: np.ndarray  # normalised, sum 1
+    kl: float  # achieved KL(p || q)
+    eta: float
+    v: np.ndarray
+    dual: float
+    success: bool
+    n_iter: int
+
+
+def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=500):
+    """Minimise the dual (eq 2.18) over (log eta, v) with L-BFGS-B; eta stays positive.
+
+    Q is centred and scaled by its spread for conditioning (the dual is equivariant: eta and v
+    scale with Q, the weights do not change); eta, v are returned in the units of Q.
+    """
+    q, phi_s = _check(q, phi_s, epsilon)
+    n, ds = phi_s.shape
+    shift = q.max()
+    scale = float(np.std(q))
+    if not scale > 1e-300:
+        # constant Q: every weight is equal whatever (eta, v); the KL bound is inactive, so its
+        # multiplier eta is 0 (the dual's infimum, g -> Q, is approached as eta -> 0)
+        w = np.full(n, 1.0 / n)
+        return REPSResult(w, 0.0, 0.0, np.zeros(ds), float(shift), True, 0)
+    qs = (q - shift) / scale
+    phi_bar = phi_s.mean(0)
+
+    def fun(x):
+        eta = np.exp(x[0])
+        v = x[1:]
+        delta, z, lme, p = _softmax_terms(eta, v, qs, phi_s)
+        g = epsilon * eta + v @ phi_bar + eta * lme
+        d_eta = epsilon + lme - p @ z
+        d_v = phi_bar - p @ phi_s
+        return g, np.concatenate(([d_eta * eta], d_v))
+
+    x0 = np.zeros(ds + 1)
+    x0[0] = np.log(eta0 / scale) if eta0 else 0.0
+    bounds = [(np.log(1e-8), np.log(1e8))] + [(None, None)] * ds
+    res = scipy.optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                                  options={"maxiter": max_iter, "ftol": 1e-13, "gtol": 1e-10})
+    eta = float(np.exp(res.x[0]))
+    v = res.x[1:]
+    w = _softmax_terms(eta, v, qs, phi_s)[3]
+    return REPSResult(w, kl_to_sampling(w), eta * scale, v * scale, float(res.fun * scale + shift),
+                      bool(res.success), int(res.nit))
+
+
+def weighted_mean_fit(phi_s, actions, weights, ridge=1e-6):
+    """theta_mu = (Phi^T W Phi + ridge I)^-1 Phi^T W Y (eq 2.20), W = diag(w) / sum(w).
+
+    phi_s (N, Ds), actions (N, da), weights (N,). Returns theta_mu (Ds, da).
+    """
+    phi_s = check_finite("phi_s", phi_s)
+    y = check_finite("actions", actions)
+    y = y[:, None] if y.ndim == 1 else y
+    w = check_finite("weights", weights).ravel()
+    if y.shape[0] != phi_s.shape[0] or w.size != phi_s.shape[0]:
+        raise ValueError(f"actions/weights: row counts {y.shape[0]}/{w.size} differ from phi_s {phi_s.shape[0]}")
+    if np.any(w < 0) or w.sum() <= 0:
+        raise ValueError("weights: must be non-negative with a positive sum")
+    w = w / w.sum()
+    pw = phi_s * w[:, None]
+    M = phi_s.T @ pw + ridge * np.eye(phi_s.shape[1])
+    return np.linalg.solve(M, pw.T @ y)
+
+
+def weighted_covariance(phi_s, actions, weights, theta_mu):
+    """Sigma = (Y - Phi theta_mu)^T W (Y - Phi theta_mu) (eq 2.21), W = diag(w) / sum(w)."""
+    y = np.asarray(actions, dtype=float)
+    y = y[:, None] if y.ndim == 1 else y
+    w = np.asarray(weights, dtype=float).ravel()
+    w = w / w.sum()
+    r = y - np.asarray(phi_s) @ theta_mu
+    sigma = (r * w[:, None]).T @ r
+    return 0.5 * (sigma + sigma.T)

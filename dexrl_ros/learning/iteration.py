@@ -1,0 +1,271 @@
+"""Policy iteration (thesis Fig 3.1): collect -> LSTD (policy evaluation) -> AC-REPS (improvement).
+
+:class:`PolicyIteration` is stateful so a learner that receives samples in batches can drive it::
+
+    pi = PolicyIteration(config)               # config: dict validated by learner_config()
+    pi.add_samples(s, a, r, s_next, a_next, terminal)   # any number of times
+    report, policy = pi.iterate()              # one LSTD + improvement step
+    pi.converged                               # tr(Sigma) < sigma_trace_tol or iteration cap
+    d = pi.state_dict(); pi2 = PolicyIteration.from_state_dict(d)   # exact resume
+
+Data use: LSTD uses *all* samples so far through the incremental sums A_hat, b_hat (eq 3.2;
+memory O(D^2)). AC-REPS uses the samples added since the last iterate() -- the batch drawn from
+the current policy, i.e. the sampling distribution q of eq 2.19 -- bounded to the most recent
+``reps_max_samples`` rows. Reusing older batches would make q a mixture of old policies and keep
+the weighted covariance (eq 2.21) from shrinking, so tr(Sigma) could not serve as the termination
+criterion of Fig 3.1.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from .acreps import acreps_weights, weighted_covariance, weighted_mean_fit
+from .config import learner_config
+from .features import ProductFeatures, RBFFeatures, features_from_dict
+from .lstd import LSTDAccumulator, check_finite
+from .policy import GaussianPolicy, GreedyPolicy, policy_from_dict
+
+_SAMPLE_KEYS = ("s", "a", "r", "s_next", "a_next", "terminal")
+
+
+class PolicyIteration:
+    """Stateful policy iteration of Fig 3.1 (see the module docstring)."""
+
+    def __init__(self, config, state_features=None, action_features=None):
+        cfg = learner_config(config)
+        self.config = cfg
+        self.state_features = state_features or RBFFeatures.grid(
+            cfg["state_lower"], cfg["state_upper"], cfg["state_grid"], cfg["bandwidth"], cfg["bandwidth_reading"])
+        self.action_features = action_features or RBFFeatures.grid(
+            cfg["action_lower"], cfg["action_upper"], cfg["action_grid"], cfg["bandwidth"], cfg["bandwidth_reading"])
+        if self.state_features.dim != len(cfg["state_lower"]):
+            raise ValueError("state_features: dimension does not match state_lower")
+        if self.action_features.dim != len(cfg["action_lower"]):
+            raise ValueError("action_features: dimension does not match action_lower")
+        self.q_features = ProductFeatures(self.state_features, self.action_features)
+        search = cfg["regularisation"] == "search"
+        self.accumulator = LSTDAccumulator(self.q_features.n_features, cfg["gamma"],
+                                           cfg["test_fraction"] if search else 0.0, cfg["chunk_size"])
+        self.rng = np.random.default_rng(cfg["seed"])
+        self.policy = GaussianPolicy.initial(self.state_features, cfg["action_lower"], cfg["action_upper"],
+                                             cfg["initial_std"], policy_id="it0")
+        self.theta_q = None
+        self.iteration = 0
+        self.converged = False
+        self.history = []
+        self._batch = {k: None for k in _SAMPLE_KEYS}
+        self._reward_sum = 0.0
+        self._reward_count = 0
+
+    # -- data -----------------------------------------------------------------------------------
+    @property
+    def n_samples(self):
+        """Samples accumulated into A_hat, b_hat so far."""
+        return self.accumulator.n_samples
+
+    @property
+    def n_pending(self):
+        """Samples kept for the next AC-REPS step (added since the last iterate(), bounded)."""
+        return 0 if self._batch["r"] is None else int(self._batch["r"].size)
+
+    def _check_samples(self, s, a, r, s_next, a_next, terminal):
+        ds, da = self.state_features.dim, self.action_features.dim
+        r = check_finite("r", r).ravel()
+        n = r.size
+        if n == 0:
+            raise ValueError("r: empty batch (N = 0)")
+        out = {"r": r}
+        for name, x, dim in (("s", s, ds), ("a", a, da), ("s_next", s_next, ds), ("a_next", a_next, da)):
+            x = check_finite(name, x)
+            if x.ndim == 1 and dim == 1:
+                x = x[:, None]
+            if x.shape != (n, dim):
+                raise ValueError(f"{name}: expected shape ({n}, {dim}), got {x.shape}")
+            out[name] = x
+        if terminal is None:
+            terminal = np.zeros(n, dtype=bool)
+        terminal = np.asarray(terminal).ravel()
+        if terminal.size != n:
+            raise ValueError(f"terminal: {terminal.size} flags for {n} samples")
+        out["terminal"] = terminal.astype(bool)
+        return out
+
+    def add_samples(self, s, a, r, s_next, a_next, terminal=None):
+        """Accumulate a batch (eq 3.2) and keep it for the next AC-REPS step.
+
+        s, s_next (N, Ds); a, a_next (N, da); r (N,); terminal (N,) bool (phi' = 0 where True).
+        Features are evaluated chunk-wise, so memory does not grow with N beyond the inputs.
+        """
+        b = self._check_samples(s, a, r, s_next, a_next, terminal)
+        n = b["r"].size
+        frac = self.accumulator.test_fraction
+        is_test = self.rng.random(n) < frac if frac > 0 else np.zeros(n, dtype=bool)
+        cs = self.config["chunk_size"]
+        for i in range(0, n, cs):
+            sl = slice(i, i + cs)
+            phi = self.q_features(b["s"][sl], b["a"][sl])
+            phi_next = self.q_features(b["s_next"][sl], b["a_next"][sl])
+            self.accumulator.add(phi, phi_next, b["r"][sl], b["terminal"][sl], is_test[sl])
+        cap = self.config["reps_max_samples"]
+        for k in _SAMPLE_KEYS:
+            x = b[k] if self._batch[k] is None else np.concatenate([self._batch[k], b[k]])
+            self._batch[k] = x[-cap:]
+        self._reward_sum += float(b["r"].sum())
+        self._reward_count += n
+
+    # -- one iteration ----------------------------------------------------------------------------
+    def iterate(self):
+        """LSTD on all data so far, then AC-REPS (or epsilon-greedy) on the latest batch.
+
+        Returns (report dict, new policy). Report keys: iteration, n_samples, n_batch,
+        average_reward (of the samples added since the last iterate), lam, kl, eta, trace_sigma,
+        time_s, converged.
+        """
+        if self.n_pending == 0:
+            raise ValueError("samples: no new samples since the last iterate(); call add_samples first")
+        cfg = self.config
+        t0 = time.perf_counter()
+        theta, lam = self.accumulator.solve(cfg["regularisation"], cfg["lambda_fixed"],
+                                            cfg["lambda_log10_bounds"], cfg["lambda_grid"])
+        self.theta_q = theta
+        it = self.iteration + 1
+        b = self._batch
+        kl = eta = float("nan")
+        if cfg["improvement"] == "acreps":
+            q = np.concatenate([self.q_features.q_values(b["s"][i:i + cfg["chunk_size"]],
+                                                         b["a"][i:i + cfg["chunk_size"]], theta)
+                                for i in range(0, b["r"].size, cfg["chunk_size"])])
+            phi_s = self.state_features(b["s"])
+            res = acreps_weights(q, phi_s, cfg["kl_bound"])
+            theta_mu = weighted_mean_fit(phi_s, b["a"], res.weights, cfg["ridge"])
+            sigma = weighted_covariance(phi_s, b["a"], res.weights, theta_mu)
+            sigma = sigma + cfg["min_variance"] * np.eye(sigma.shape[0])
+            policy = GaussianPolicy(self.state_features, theta_mu, sigma, cfg["action_lower"],
+                                    cfg["action_upper"], it, policy_id=f"it{it}")
+            kl, eta = res.kl, res.eta
+        else:
+            policy = GreedyPolicy(self.q_features, theta, cfg["action_lower"], cfg["action_upper"],
+                                  cfg["epsilon_greedy"], cfg["greedy_grid_points"], iteration=it,
+                                  policy_id=f"it{it}")
+        trace = policy.trace_sigma()
+        self.iteration = it
+        self.policy = policy
+        self.converged = bool((np.isfinite(trace) and trace < cfg["sigma_trace_tol"])
+                              or it >= cfg["max_iterations"])
+        report = {
+            "iteration": it,
+            "n_samples": int(self.n_samples),
+            "n_batch": int(self._reward_count),
+            "average_reward": self._reward_sum / self._reward_count,
+            "lam": float(lam),
+            "kl": float(kl),
+            "eta": float(eta),
+            "trace_sigma": float(trace),
+            "time_s": time.perf_counter() - t0,
+            "converged": self.converged,
+        }
+        self.history.append(report)
+        self._batch = {k: None for k in _SAMPLE_KEYS}
+        self._reward_sum, self._reward_count = 0.0, 0
+        return report, policy
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def state_dict(self):
+        """Everything needed to resume exactly: numpy arrays, scalars and JSON strings.
+
+        Keys: config_json, state_features_json, action_features_json, policy_json, history_json,
+        rng_state_json (str); A_train, b_train, A_test, b_test, theta_q (arrays; theta_q empty
+        before the first iteration); n_train, n_test, iteration (int); converged (bool);
+        reward_sum (float), reward_count (int); batch_s, batch_a, batch_r, batch_s_next,
+        batch_a_next, batch_terminal (arrays, empty when no batch is pending).
+        Suitable for ``np.savez`` (see :meth:`save`).
+        """
+        acc = self.accumulator
+        ds, da = self.state_features.dim, self.action_features.dim
+        empty = {"s": (0, ds), "a": (0, da), "r": (0,), "s_next": (0, ds), "a_next": (0, da), "terminal": (0,)}
+        d = {
+            "config_json": json.dumps(self.config),
+            "state_features_json": json.dumps(self.state_features.to_dict()),
+            "action_features_json": json.dumps(self.action_features.to_dict()),
+            "policy_json": json.dumps(self.policy.to_dict()),
+            "history_json": json.dumps(self.history),
+            "rng_state_json": json.dumps(self.rng.bit_generator.state),
+            "A_train": acc.A_train.copy(), "b_train": acc.b_train.copy(),
+            "A_test": acc.A_test.copy(), "b_test": acc.b_test.copy(),
+            "n_train": acc.n_train, "n_test": acc.n_test,
+            "theta_q": np.zeros(0) if self.theta_q is None else self.theta_q.copy(),
+            "iteration": self.iteration, "converged": self.converged,
+            "reward_sum": self._reward_sum, "reward_count": self._reward_count,
+        }
+        for k in _SAMPLE_KEYS:
+            x = self._batch[k]
+            d["batch_" + k] = np.zeros(empty[k], dtype=bool if k == "terminal" else float) if x is None else x.copy()
+        return d
+
+    @classmethod
+    def from_state_dict(cls, d):
+        def s(key):
+            v = d[key]
+            return str(v.item() if isinstance(v, np.ndarray) else v)
+
+        cfg = json.loads(s("config_json"))
+        pi = cls(cfg, features_from_dict(json.loads(s("state_features_json"))),
+                 features_from_dict(json.loads(s("action_features_json"))))
+        acc = pi.accumulator
+        for key in ("A_train", "b_train", "A_test", "b_test"):
+            arr = np.array(d[key], dtype=float)
+            if arr.shape != getattr(acc, key).shape:
+                raise ValueError(f"{key}: shape {arr.shape} does not match the features ({getattr(acc, key).shape})")
+            setattr(acc, key, arr)
+        acc.n_train, acc.n_test = int(d["n_train"]), int(d["n_test"])
+        theta = np.array(d["theta_q"], dtype=float)
+        pi.theta_q = theta if theta.size else None
+        pi.iteration = int(d["iteration"])
+        pi.converged = bool(d["converged"])
+        pi.history = json.loads(s("history_json"))
+        pi.rng.bit_generator.state = json.loads(s("rng_state_json"))
+        pi.policy = policy_from_dict(json.loads(s("policy_json")))
+        pi._reward_sum, pi._reward_count = float(d["reward_sum"]), int(d["reward_count"])
+        for k in _SAMPLE_KEYS:
+            x = np.array(d["batch_" + k])
+            pi._batch[k] = x if x.shape[0] else None
+        return pi
+
+    def save(self, path):
+        """Write :meth:`state_dict` to an .npz file (no pickling)."""
+        np.savez(path, **{k: np.asarray(v) for k, v in self.state_dict().items()})
+
+    @classmethod
+    def load(cls, path):
+        with np.load(path, allow_pickle=False) as z:
+            return cls.from_state_dict({k: z[k] for k in z.files})
+
+
+def run_policy_iteration(env_sampler, config, evaluate=None, state_features=None, action_features=None,
+                         callback=None):
+    """Plain loop of Fig 3.1 for offline/toy experiments.
+
+    ``env_sampler(policy) -> dict(s, a, r, s_next, a_next, terminal)`` collects one batch with the
+    current policy; ``evaluate(policy) -> float`` (optional) is stored as report["evaluation"]
+    (the initial policy is evaluated as iteration 0). Runs until ``converged``.
+    Returns (PolicyIteration, list of reports).
+    """
+    pi = PolicyIteration(config, state_features, action_features)
+    reports = []
+    if evaluate is not None:
+        reports.append({"iteration": 0, "n_samples": 0, "evaluation": float(evaluate(pi.policy)),
+                        "trace_sigma": pi.policy.trace_sigma()})
+    while not pi.converged:
+        batch = env_sampler(pi.policy)
+        pi.add_samples(**{k: batch[k] for k in _SAMPLE_KEYS if k in batch})
+        report, policy = pi.iterate()
+        if evaluate is not None:
+            report["evaluation"] = float(evaluate(policy))
+        reports.append(report)
+        if callback is not None:
+            callback(report)
+    return pi, reports

@@ -1,0 +1,214 @@
+"""Least-squares temporal-difference learning of Q (thesis §2.4, eq 2.11-2.16, 3.2).
+
+A_hat and b_hat are *sums* over samples (eq 2.13), so a fixed ridge lambda weakens as data grows.
+Terminal samples (e-stop, workspace exit) do not bootstrap: their phi' is zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+
+def check_finite(name, x):
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return x
+
+
+def _check_batch(phi, phi_next, rewards, terminal):
+    phi = check_finite("phi", phi)
+    phi_next = check_finite("phi_next", phi_next)
+    rewards = check_finite("rewards", rewards).ravel()
+    if phi.ndim != 2:
+        raise ValueError(f"phi: expected (N, D), got shape {phi.shape}")
+    if phi.shape[0] == 0:
+        raise ValueError("phi: empty data (N = 0)")
+    if phi_next.shape != phi.shape:
+        raise ValueError(f"phi_next: shape {phi_next.shape} does not match phi {phi.shape}")
+    if rewards.shape[0] != phi.shape[0]:
+        raise ValueError(f"rewards: {rewards.shape[0]} values for {phi.shape[0]} samples")
+    if terminal is None:
+        terminal = np.zeros(phi.shape[0], dtype=bool)
+    else:
+        terminal = np.asarray(terminal, dtype=bool).ravel()
+        if terminal.shape[0] != phi.shape[0]:
+            raise ValueError(f"terminal: {terminal.shape[0]} flags for {phi.shape[0]} samples")
+    return phi, phi_next, rewards, terminal
+
+
+def lstd_statistics(phi, phi_next, rewards, gamma, terminal=None):
+    """A_hat = Phi^T (Phi - gamma Phi'), b_hat = Phi^T R (eq 2.13). phi' = 0 where terminal.
+
+    Returns (A_hat (D, D), b_hat (D,)).
+    """
+    if not (0.0 <= gamma <= 1.0):
+        raise ValueError(f"gamma: must be in [0, 1], got {gamma!r}")
+    phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
+    diff = phi - gamma * np.where(terminal[:, None], 0.0, phi_next)
+    return phi.T @ diff, phi.T @ rewards
+
+
+def lstd_solve(A, b, lam=0.0):
+    """Regularised LSTD fixed point theta = (A_hat + lambda I)^-1 b_hat (eq 2.15; lam = 0: eq 2.13)."""
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f"A: expected a square matrix, got shape {A.shape}")
+    if b.shape[0] != A.shape[0]:
+        raise ValueError(f"b: length {b.shape[0]} does not match A {A.shape}")
+    if lam < 0 or not np.isfinite(lam):
+        raise ValueError(f"lam: must be finite and >= 0, got {lam!r}")
+    M = A + lam * np.eye(A.shape[0])
+    try:
+        return scipy.linalg.solve(M, b, check_finite=False)
+    except (np.linalg.LinAlgError, scipy.linalg.LinAlgError):
+        return np.linalg.lstsq(M, b, rcond=None)[0]
+
+
+def heldout_error(A_test, b_test, theta):
+    """Held-out LSTD error ||A_test theta(lambda) - b_test||^2 (eq 2.16)."""
+    r = np.asarray(A_test) @ theta - np.asarray(b_test)
+    return float(r @ r)
+
+
+def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_grid=13, refine=True):
+    """Choose lambda minimising eq 2.16 over log10(lambda) in ``log10_bounds``.
+
+    A coarse grid of ``n_grid`` log-spaced values, then bounded Brent refinement in the bracket
+    around the best grid point. Returns (lambda, error at lambda).
+    """
+    lo, hi = float(log10_bounds[0]), float(log10_bounds[1])
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ValueError(f"log10_bounds: need finite lo < hi, got {log10_bounds!r}")
+    A_train = np.asarray(A_train, dtype=float)
+    # one LU solve per lambda, O(D^3 / 3) each: cheap next to the O(N D^2) accumulation
+    grid = np.linspace(lo, hi, int(n_grid))
+
+    def err(log_lam):
+        theta = lstd_solve(A_train, b_train, 10.0**log_lam)
+        e = heldout_error(A_test, b_test, theta)
+        return e if np.isfinite(e) else np.inf
+
+    errs = np.array([err(g) for g in grid])
+    i = int(np.argmin(errs))
+    best_x, best_e = grid[i], errs[i]
+    if refine and n_grid > 1:
+        step = grid[1] - grid[0]
+        a, c = max(lo, best_x - step), min(hi, best_x + step)
+        res = scipy.optimize.minimize_scalar(err, bounds=(a, c), method="bounded",
+                                             options={"xatol": 0.05})
+        if res.fun < best_e:
+            best_x, best_e = float(res.x), float(res.fun)
+    return float(10.0**best_x), float(best_e)
+
+
+def mstde(phi, phi_next, rewards, theta, gamma, terminal=None, u=None):
+    """Mean squared TD error (eq 2.11): 1/N ||Phi u - (R + gamma Phi' theta)||^2, u = theta by default."""
+    phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
+    theta = np.asarray(theta, dtype=float)
+    u = theta if u is None else np.asarray(u, dtype=float)
+    nxt = np.where(terminal, 0.0, phi_next @ theta)
+    d = phi @ u - (rewards + gamma * nxt)
+    return float(d @ d / d.size)
+
+
+class LSTDAccumulator:
+    """Incremental sums A_hat, b_hat (eq 3.2) with a held-out split for the lambda search.
+
+    Each added sample goes to the training sums with probability 1 - test_fraction, else to the
+    test sums (seeded split). Memory is O(D^2) whatever the number of samples; adding a batch costs
+    one pass over the new rows only, processed in chunks of ``chunk_size`` rows.
+    """
+
+    def __init__(self, n_features, gamma, test_fraction=0.5, chunk_size=4096):
+        if not (0.0 <= gamma <= 1.0):
+            raise ValueError(f"gamma: must be in [0, 1], got {gamma!r}")
+        if not (0.0 <= test_fraction < 1.0):
+            raise ValueError(f"test_fraction: must be in [0, 1), got {test_fraction!r}")
+        d = int(n_features)
+        self.n_features = d
+        self.gamma = float(gamma)
+        self.test_fraction = float(test_fraction)
+        self.chunk_size = int(chunk_size)
+        self.A_train = np.zeros((d, d))
+        self.b_train = np.zeros(d)
+        self.A_test = np.zeros((d, d))
+        self.b_test = np.zeros(d)
+        self.n_train = 0
+        self.n_test = 0
+
+    @property
+    def n_samples(self):
+        return self.n_train + self.n_test
+
+    @property
+    def A(self):
+        return self.A_train + self.A_test
+
+    @property
+    def b(self):
+        return self.b_train + self.b_test
+
+    def add(self, phi, phi_next, rewards, terminal=None, is_test=None):
+        """Accumulate a batch of feature rows (eq 3.2). ``is_test``: boolean mask of held-out rows."""
+        phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
+        if phi.shape[1] != self.n_features:
+            raise ValueError(f"phi: {phi.shape[1]} features, accumulator has {self.n_features}")
+        if is_test is None:
+            is_test = np.zeros(phi.shape[0], dtype=bool)
+        is_test = np.asarray(is_test, dtype=bool).ravel()
+        nxt = np.where(terminal[:, None], 0.0, phi_next)
+        diff = phi - self.gamma * nxt
+        for mask, which in ((~is_test, "train"), (is_test, "test")):
+            if not mask.any():
+                continue
+            p = phi[mask]
+            A = p.T @ diff[mask]
+            b = p.T @ rewards[mask]
+            if which == "train":
+                self.A_train += A
+                self.b_train += b
+                self.n_train += int(mask.sum())
+            else:
+                self.A_test += A
+                self.b_test += b
+                self.n_test += int(mask.sum())
+
+    def solve(self, regularisation="fixed", lam=1e-6, log10_bounds=(-8.0, 4.0), n_grid=13):
+        """theta with either a fixed lambda or the eq 2.16 search. Returns (theta, lambda).
+
+        With the search, lambda is chosen on the train/test split; the returned theta is fitted on
+        all data with lambda scaled by n_all / n_train (the sums grow with the data, eq 2.13).
+        The reported lambda is the one chosen on the training sums.
+        """
+        if self.n_samples == 0:
+            raise ValueError("data: no samples accumulated")
+        if regularisation == "fixed":
+            return lstd_solve(self.A, self.b, lam), float(lam)
+        if regularisation != "search":
+            raise ValueError(f"regularisation: must be 'fixed' or 'search', got {regularisation!r}")
+        if self.n_train == 0 or self.n_test == 0:
+            raise ValueError("test_fraction: the lambda search needs samples in both train and test split")
+        lam_star, _ = search_lambda(self.A_train, self.b_train, self.A_test, self.b_test, log10_bounds, n_grid)
+        theta = lstd_solve(self.A, self.b, lam_star * self.n_samples / self.n_train)
+        return theta, lam_star
+
+    def state_dict(self):
+        return {"A_train": self.A_train.copy(), "b_train": self.b_train.copy(),
+                "A_test": self.A_test.copy(), "b_test": self.b_test.copy(),
+                "n_train": self.n_train, "n_test": self.n_test, "gamma": self.gamma,
+                "test_fraction": self.test_fraction, "n_features": self.n_features}
+
+    @classmethod
+    def from_state_dict(cls, d):
+        acc = cls(int(d["n_features"]), float(d["gamma"]), float(d["test_fraction"]))
+        acc.A_train = np.array(d["A_train"], dtype=float)
+        acc.b_train = np.array(d["b_train"], dtype=float)
+        acc.A_test = np.array(d["A_test"], dtype=float)
+        acc.b_test = np.array(d["b_test"], dtype=float)
+        acc.n_train = int(d["n_train"])
+        acc.n_test = int(d["n_test"])
+        return acc
