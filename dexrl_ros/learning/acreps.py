@@ -94,7 +94,7 @@ def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=500):
     n, ds = phi_s.shape
     shift = q.max()
     scale = float(np.std(q))
-    if not scale > 1e-300:
+    if not scale > 1e-12 * max(1.0, float(np.abs(q).max())):
         # constant Q: every weight is equal whatever (eta, v); the KL bound is inactive, so its
         # multiplier eta is 0 (the dual's infimum, g -> Q, is approached as eta -> 0)
         w = np.full(n, 1.0 / n)

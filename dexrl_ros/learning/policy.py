@@ -148,7 +148,7 @@ class GreedyPolicy:
     kind = "epsilon_greedy"
 
     def __init__(self, q_features, theta, action_low, action_high, epsilon=0.0, grid_points=21,
-                 refine_steps=3, iteration=0, policy_id=""):
+                 refine_steps=8, iteration=0, policy_id=""):
         if not isinstance(q_features, ProductFeatures):
             raise ValueError("q_features: the greedy policy needs state-action ProductFeatures")
         if not (0.0 <= epsilon <= 1.0):
@@ -225,7 +225,7 @@ class GreedyPolicy:
     @classmethod
     def from_dict(cls, d):
         return cls(features_from_dict(d["q_features"]), d["theta"], d["action_low"], d["action_high"],
-                   d.get("epsilon", 0.0), d.get("grid_points", 21), d.get("refine_steps", 3),
+                   d.get("epsilon", 0.0), d.get("grid_points", 21), d.get("refine_steps", 8),
                    d.get("iteration", 0), d.get("policy_id", ""))
 
 
