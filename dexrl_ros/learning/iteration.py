@@ -250,21 +250,26 @@ def run_policy_iteration(env_sampler, config, evaluate=None, state_features=None
     """Plain loop of Fig 3.1 for offline/toy experiments.
 
     ``env_sampler(policy) -> dict(s, a, r, s_next, a_next, terminal)`` collects one batch with the
-    current policy; ``evaluate(policy) -> float`` (optional) is stored as report["evaluation"]
-    (the initial policy is evaluated as iteration 0). Runs until ``converged``.
+    current policy; ``evaluate(policy)`` (optional) returns a float, stored as
+    report["evaluation"], or a dict merged into the report (the initial policy is evaluated as
+    iteration 0). Runs until ``converged``.
     Returns (PolicyIteration, list of reports).
     """
     pi = PolicyIteration(config, state_features, action_features)
     reports = []
+    def _eval(policy):
+        v = evaluate(policy)
+        return dict(v) if isinstance(v, dict) else {"evaluation": float(v)}
+
     if evaluate is not None:
-        reports.append({"iteration": 0, "n_samples": 0, "evaluation": float(evaluate(pi.policy)),
-                        "trace_sigma": pi.policy.trace_sigma()})
+        reports.append({"iteration": 0, "n_samples": 0, "trace_sigma": pi.policy.trace_sigma(),
+                        **_eval(pi.policy)})
     while not pi.converged:
         batch = env_sampler(pi.policy)
         pi.add_samples(**{k: batch[k] for k in _SAMPLE_KEYS if k in batch})
         report, policy = pi.iterate()
         if evaluate is not None:
-            report["evaluation"] = float(evaluate(policy))
+            report.update(_eval(policy))
         reports.append(report)
         if callback is not None:
             callback(report)
