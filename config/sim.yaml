@@ -1,0 +1,73 @@
+# Defaults of the simulated hand and the pinch-stabilisation task (thesis ch. 4).
+# Read by dexrl_ros.sim.config.load_config(); every key is optional (missing keys take the
+# built-in defaults, which equal this file), unknown keys are rejected. Units: SI (m, N, s, rad);
+# pressures in BioTac pdc counts above the baseline. See docs/sim.md.
+backend: mujoco            # mujoco | kinematic
+seed: 0
+control_dt: 0.01           # s, 100 Hz (rate of the Allegro ROS 2 driver)
+
+task:
+  episode_steps: 100
+  p_desired: 100.0         # p_d: desired average pressure of index+thumb (counts above baseline)
+  emergency_pressure: 280.0  # any finger above this -> over_pressure (emergency stop)
+  contact_lost_pressure: 5.0 # index or thumb below this -> contact_lost
+  terminal_cost: 10.0      # extra cost added to the last sample of an early-terminated episode
+  w_state: [1.0, 1.0]      # W_s diagonal: (dx - dx_d), p_tilde
+  w_action: [100.0, 100.0] # W_a diagonal
+  action_bound: 0.1        # actions in [-0.1, 0.1] (normalised)
+  action_scale: 0.005      # m of relative fingertip motion per normalised action unit (0.1 -> 0.5 mm/step)
+  dx_range: [-0.02, 0.02]  # m; raw dx = x_index - x_thumb mapped linearly to [0, 1]
+  dx_desired: 0.0          # m; fixed context dx_d (thesis §4.5: fixed 0)
+  sample_dx_desired: false # true: dx_d ~ U(dx_desired_range) per episode
+  dx_desired_range: [-0.008, 0.008]
+  workspace_min: [0.03, -0.03, -0.06]  # m, palm frame; box for the index, middle and thumb tips
+  workspace_max: [0.17, 0.09, 0.13]
+  reset_dx_range: [-0.008, 0.008]      # m; random initial dx
+  reset_pressure_range: [40.0, 160.0]  # initial grip pressure (avg index+thumb), counts
+
+object:
+  shape: box               # box | cylinder (cylinder axis along palm y)
+  width: 0.03              # m, extent between thumb and index (palm z)
+  width_range: null        # [min, max] m: width ~ U per episode; null = fixed width
+  depth: 0.024             # m, extent along the palm normal (box only)
+  length: 0.07             # m, extent along palm y (spans index and middle)
+  mass: 0.03               # kg
+  friction: 1.0
+  gravity: [9.81, 0.0, 0.0]  # m/s^2 in the palm frame: palm facing down, object pulled away from it
+
+biotac:
+  pdc_baseline: 2000.0     # counts at no contact
+  pdc_gain: 100.0          # counts per N of normal force (small-force slope)
+  pdc_saturation: 2000.0   # counts above baseline approached asymptotically (tanh)
+  pdc_noise: 1.5           # counts, std
+  pac_baseline: 2048.0
+  pac_gain: 600.0          # counts per N change of force per frame
+  pac_tau: 0.002           # s, high-pass time constant of the AC channel
+  pac_noise: 2.0
+  tdc_baseline: 2500.0
+  tdc_noise: 1.0
+  tac_baseline: 2048.0
+  tac_noise: 1.0
+  electrode_baseline: 3000.0
+  electrode_gain: 120.0    # counts per N at an electrode right under the contact
+  electrode_spread: 0.6    # rad, angular width of an electrode's response
+  electrode_noise: 3.0
+
+kinematic:                 # the thesis's own simulation (Fig 4.4, 4.5)
+  compression_opt: 0.003   # m; optimum p_d reached at this compression (border II/III)
+  compression_max: 0.005   # m; p_max reached here (border I/II)
+  p_max: 300.0             # counts; segment I (over-pressure) level
+  motion_gain: [0.9, 1.0]  # executed/commanded relative motion (x, z): biased transitions
+  motion_bias: [0.0, 0.00002]  # m per step (z: slow opening drift, like slip)
+  motion_noise: 0.00005    # m per step, std of the executed relative motion
+  ik_iterations: 1
+
+mujoco:
+  timestep: 0.002          # s; control_dt / timestep physics sub-steps per control period
+  kp: 3.0                  # N m / rad, position actuator gain
+  kv: 0.08                 # N m s / rad, actuator damping
+  force_limit: 0.7         # N m, actuator torque limit (Allegro: ~0.7 N m)
+  joint_damping: 0.02      # N m s / rad
+  armature: 0.002          # kg m^2, reflected rotor inertia
+  ik_iterations: 3
+  settle_steps: 60         # max control periods to close the grip at reset

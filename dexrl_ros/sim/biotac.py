@@ -1,0 +1,116 @@
+"""A simple BioTac (SynTouch) fingertip model, one frame per 100 Hz control period.
+
+Inputs per finger: the contact normal force F (N, ground truth from the simulator), the unit
+direction of the contact point seen from the sensor centre in the sensor (distal link) frame,
+and the control period. Outputs per finger, 12-bit integer counts in [0, 4095] like the real
+sensor's ADC:
+
+pdc (static pressure)
+    pdc = pdc_baseline + S * tanh(pdc_gain * F / S) + N(0, pdc_noise^2)       S = pdc_saturation
+    linear (pdc_gain counts/N) for small forces, saturating smoothly, monotone in F.
+pac (dynamic pressure), 22 samples per frame (2.2 kHz, as the real sensor streams them)
+    the force is interpolated linearly across the frame and passed through a first-order
+    high-pass filter with time constant pac_tau; pac_k = pac_baseline + pac_gain * y_k + noise.
+    So pac only moves while the contact force changes (touch, release, slip, pressing).
+tdc, tac (temperature and its change)
+    near constant: baseline + noise (the thermal response to contact is not modelled).
+electrodes (19 impedances)
+    e_j = e_base_j - electrode_gain * F * exp(-angle_j^2 / (2 spread^2)) + noise, where angle_j is
+    (with angle^2 evaluated as 2 (1 - cos angle), equal for small angles)
+    the angle between electrode j's direction u_j and the contact direction: electrodes under the
+    contact point drop most, the far side stays at baseline. e_base_j = electrode_baseline plus a
+    fixed per-electrode offset (seed-independent) so the 19 channels are distinguishable.
+
+Electrode layout (ELECTRODE_DIRS): an approximation of the BioTac's 19 electrodes in the sensor
+frame (+x = pad normal, +z = towards the fingertip's end): two side rows of six, four around the
+tip and three along the pad centre -- not the manufacturer's coordinates.
+
+All noise comes from the ``numpy.random.Generator`` passed in, so a seeded run is reproducible.
+"""
+
+import math
+
+import numpy as np
+
+N_PAC = 22
+N_ELECTRODES = 19
+ADC_MAX = 4095
+
+
+def _electrode_dirs():
+    deg = math.pi / 180.0
+    layout = []
+    for phi in (50.0, -50.0):  # two side rows
+        for theta in (-40.0, -20.0, 0.0, 20.0, 40.0, 60.0):
+            layout.append((phi, theta))
+    layout += [(20.0, 70.0), (-20.0, 70.0), (0.0, 82.0), (0.0, 55.0)]  # around the tip
+    layout += [(0.0, -30.0), (0.0, -5.0), (0.0, 20.0)]  # pad centre
+    dirs = []
+    for phi, theta in layout:
+        p, t = phi * deg, theta * deg
+        dirs.append((math.cos(t) * math.cos(p), math.cos(t) * math.sin(p), math.sin(t)))
+    return np.array(dirs)
+
+
+ELECTRODE_DIRS = _electrode_dirs()
+#: fixed per-electrode baseline offsets (counts), independent of any seed
+ELECTRODE_OFFSETS = np.round(60.0 * np.sin(1.7 * np.arange(N_ELECTRODES) + 0.3))
+
+
+class BioTacModel:
+    """Vectorised BioTac model for ``n`` fingertips."""
+
+    def __init__(self, cfg, control_dt, n=4):
+        self.p = dict(cfg["biotac"])
+        self.n = n
+        self.dt = float(control_dt)
+        dts = self.dt / N_PAC
+        tau = self.p["pac_tau"]
+        self.alpha = tau / (tau + dts)
+        k = np.arange(1, N_PAC + 1)
+        self._ak = self.alpha**k  # alpha^k, k = 1..22
+        self._ramp = self.alpha * (1.0 - self._ak) / (1.0 - self.alpha)
+        self.e_base = self.p["electrode_baseline"] + ELECTRODE_OFFSETS
+        self._spread2 = 2.0 * self.p["electrode_spread"] ** 2
+        self._out = np.empty((n, 3 + N_PAC + N_ELECTRODES))
+        self.reset()
+
+    def reset(self, force=None):
+        self.f_prev = np.zeros(self.n) if force is None else np.array(force, float)
+        self.hp = np.zeros(self.n)  # high-pass filter state (N)
+
+    def step(self, force, contact_dir, rng):
+        """One frame. force (n,) N >= 0; contact_dir (n, 3) unit vectors (any value where F = 0).
+
+        Returns dict pdc (n,), tdc (n,), tac (n,), pac (n, 22), electrodes (n, 19), all int32.
+        """
+        p = self.p
+        n = self.n
+        F = np.maximum(np.asarray(force, float), 0.0)
+        noise = rng.standard_normal(n * (3 + N_PAC + N_ELECTRODES))
+        z_pdc = noise[:n]
+        z_tdc = noise[n : 2 * n]
+        z_tac = noise[2 * n : 3 * n]
+        z_pac = noise[3 * n : 3 * n + n * N_PAC].reshape(n, N_PAC)
+        z_el = noise[3 * n + n * N_PAC :].reshape(n, N_ELECTRODES)
+
+        S = p["pdc_saturation"]
+        out = self._out
+        out[:, 0] = p["pdc_baseline"] + S * np.tanh(p["pdc_gain"] * F / S) + p["pdc_noise"] * z_pdc
+
+        delta = (F - self.f_prev) / N_PAC  # force change per pac sample
+        y = self._ak[None, :] * self.hp[:, None] + delta[:, None] * self._ramp[None, :]
+        self.hp = y[:, -1].copy()
+        self.f_prev = F
+        out[:, 3 : 3 + N_PAC] = p["pac_baseline"] + p["pac_gain"] * y + p["pac_noise"] * z_pac
+
+        out[:, 1] = p["tdc_baseline"] + p["tdc_noise"] * z_tdc
+        out[:, 2] = p["tac_baseline"] + p["tac_noise"] * z_tac
+
+        cosang = np.asarray(contact_dir, float) @ ELECTRODE_DIRS.T  # (n, 19)
+        # Gaussian in the angle, evaluated via 1 - cos(angle) ~ angle^2 / 2 (no arccos needed)
+        resp = np.exp((cosang - 1.0) / self._spread2 * 2.0)
+        out[:, 3 + N_PAC :] = self.e_base[None, :] - p["electrode_gain"] * F[:, None] * resp + p["electrode_noise"] * z_el
+
+        qv = np.clip(np.rint(out), 0, ADC_MAX).astype(np.int32)
+        return {"pdc": qv[:, 0], "tdc": qv[:, 1], "tac": qv[:, 2], "pac": qv[:, 3 : 3 + N_PAC], "electrodes": qv[:, 3 + N_PAC :]}

@@ -1,0 +1,247 @@
+"""Configuration of the simulated hand and the task: defaults, merging and validation.
+
+``load_config(source)`` takes ``None`` (defaults), a dict (``config/sim.yaml``-shaped, possibly
+partial) or a path to such a YAML file, and returns a complete, validated, deep-copied dict.
+Every bad value raises ``ValueError`` naming the parameter, e.g. ``object.width``.
+"""
+
+import copy
+import math
+import os
+
+DEFAULTS = {
+    "backend": "mujoco",
+    "seed": 0,
+    "control_dt": 0.01,
+    "task": {
+        "episode_steps": 100,
+        "p_desired": 100.0,
+        "emergency_pressure": 280.0,
+        "contact_lost_pressure": 5.0,
+        "terminal_cost": 10.0,
+        "w_state": [1.0, 1.0],
+        "w_action": [100.0, 100.0],
+        "action_bound": 0.1,
+        "action_scale": 0.005,
+        "dx_range": [-0.02, 0.02],
+        "dx_desired": 0.0,
+        "sample_dx_desired": False,
+        "dx_desired_range": [-0.008, 0.008],
+        "workspace_min": [0.03, -0.03, -0.06],
+        "workspace_max": [0.17, 0.09, 0.13],
+        "reset_dx_range": [-0.008, 0.008],
+        "reset_pressure_range": [40.0, 160.0],
+    },
+    "object": {
+        "shape": "box",
+        "width": 0.03,
+        "width_range": None,
+        "depth": 0.024,
+        "length": 0.07,
+        "mass": 0.03,
+        "friction": 1.0,
+        "gravity": [9.81, 0.0, 0.0],
+    },
+    "biotac": {
+        "pdc_baseline": 2000.0,
+        "pdc_gain": 100.0,
+        "pdc_saturation": 2000.0,
+        "pdc_noise": 1.5,
+        "pac_baseline": 2048.0,
+        "pac_gain": 600.0,
+        "pac_tau": 0.002,
+        "pac_noise": 2.0,
+        "tdc_baseline": 2500.0,
+        "tdc_noise": 1.0,
+        "tac_baseline": 2048.0,
+        "tac_noise": 1.0,
+        "electrode_baseline": 3000.0,
+        "electrode_gain": 120.0,
+        "electrode_spread": 0.6,
+        "electrode_noise": 3.0,
+    },
+    "kinematic": {
+        "compression_opt": 0.003,
+        "compression_max": 0.005,
+        "p_max": 300.0,
+        "motion_gain": [0.9, 1.0],
+        "motion_bias": [0.0, 0.00002],
+        "motion_noise": 0.00005,
+        "ik_iterations": 1,
+    },
+    "mujoco": {
+        "timestep": 0.002,
+        "kp": 3.0,
+        "kv": 0.08,
+        "force_limit": 0.7,
+        "joint_damping": 0.02,
+        "armature": 0.002,
+        "ik_iterations": 3,
+        "settle_steps": 60,
+    },
+}
+
+BACKENDS = ("mujoco", "kinematic")
+SHAPES = ("box", "cylinder")
+
+
+def default_config_path():
+    """config/sim.yaml of the source tree (may not exist in an installed package)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    return os.path.normpath(os.path.join(here, "..", "..", "config", "sim.yaml"))
+
+
+def _merge(base, override, prefix=""):
+    for key, value in override.items():
+        name = prefix + str(key)
+        if key not in base:
+            raise ValueError(f"unknown configuration parameter '{name}'")
+        if isinstance(base[key], dict):
+            if not isinstance(value, dict):
+                raise ValueError(f"configuration parameter '{name}' must be a mapping")
+            _merge(base[key], value, name + ".")
+        else:
+            base[key] = value
+
+
+def load_config(source=None, **overrides):
+    """Complete validated config from None / dict / YAML path, plus top-level keyword overrides."""
+    cfg = copy.deepcopy(DEFAULTS)
+    if source is not None:
+        if isinstance(source, (str, os.PathLike)):
+            import yaml
+
+            with open(source) as fh:
+                data = yaml.safe_load(fh) or {}
+            if not isinstance(data, dict):
+                raise ValueError(f"configuration file {source} must hold a mapping")
+        elif isinstance(source, dict):
+            data = copy.deepcopy(source)
+        else:
+            raise ValueError(f"configuration must be None, a dict or a path, not {type(source).__name__}")
+        _merge(cfg, data)
+    if overrides:
+        _merge(cfg, overrides)
+    validate(cfg)
+    return cfg
+
+
+def _num(cfg, path, lo=None, hi=None, lo_open=False, integer=False):
+    node = cfg
+    for part in path.split("."):
+        node = node[part]
+    value = node
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"configuration parameter '{path}' must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"configuration parameter '{path}' must be finite, got {value!r}")
+    if integer and int(value) != value:
+        raise ValueError(f"configuration parameter '{path}' must be an integer, got {value!r}")
+    if lo is not None and (value < lo or (lo_open and value == lo)):
+        op = ">" if lo_open else ">="
+        raise ValueError(f"configuration parameter '{path}' must be {op} {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ValueError(f"configuration parameter '{path}' must be <= {hi}, got {value!r}")
+    return value
+
+
+def _vec(cfg, path, n, lo=None):
+    node = cfg
+    for part in path.split("."):
+        node = node[part]
+    try:
+        vals = [float(v) for v in node]
+    except (TypeError, ValueError):
+        raise ValueError(f"configuration parameter '{path}' must be a list of {n} numbers, got {node!r}") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"configuration parameter '{path}' must be a list of {n} finite numbers, got {node!r}")
+    if lo is not None and any(v < lo for v in vals):
+        raise ValueError(f"configuration parameter '{path}' must be >= {lo}, got {node!r}")
+    return vals
+
+
+def _interval(cfg, path, lo=None):
+    a, b = _vec(cfg, path, 2, lo=lo)
+    if not a <= b:
+        raise ValueError(f"configuration parameter '{path}' must be [min, max] with min <= max, got {[a, b]}")
+    return a, b
+
+
+def validate(cfg):
+    """Raise ValueError naming the first bad parameter; return cfg."""
+    if cfg["backend"] not in BACKENDS:
+        raise ValueError(f"configuration parameter 'backend' must be one of {BACKENDS}, got {cfg['backend']!r}")
+    _num(cfg, "seed", lo=0, integer=True)
+    _num(cfg, "control_dt", lo=0.0, lo_open=True, hi=1.0)
+    t = "task."
+    _num(cfg, t + "episode_steps", lo=1, integer=True)
+    _num(cfg, t + "p_desired", lo=0.0, lo_open=True)
+    _num(cfg, t + "emergency_pressure", lo=cfg["task"]["p_desired"], lo_open=True)
+    _num(cfg, t + "contact_lost_pressure", lo=0.0, hi=cfg["task"]["p_desired"])
+    _num(cfg, t + "terminal_cost", lo=0.0)
+    _vec(cfg, t + "w_state", 2, lo=0.0)
+    _vec(cfg, t + "w_action", 2, lo=0.0)
+    _num(cfg, t + "action_bound", lo=0.0, lo_open=True)
+    _num(cfg, t + "action_scale", lo=0.0, lo_open=True, hi=0.1)
+    lo, hi = _interval(cfg, t + "dx_range")
+    if not lo < hi:
+        raise ValueError("configuration parameter 'task.dx_range' must have min < max")
+    _num(cfg, t + "dx_desired", lo=lo, hi=hi)
+    if not isinstance(cfg["task"]["sample_dx_desired"], bool):
+        raise ValueError("configuration parameter 'task.sample_dx_desired' must be true or false")
+    a, b = _interval(cfg, t + "dx_desired_range")
+    if a < lo or b > hi:
+        raise ValueError("configuration parameter 'task.dx_desired_range' must lie inside task.dx_range")
+    wmin = _vec(cfg, t + "workspace_min", 3)
+    wmax = _vec(cfg, t + "workspace_max", 3)
+    if not all(x < y for x, y in zip(wmin, wmax)):
+        raise ValueError("configuration parameter 'task.workspace_max' must exceed task.workspace_min")
+    a, b = _interval(cfg, t + "reset_dx_range")
+    if a < lo or b > hi:
+        raise ValueError("configuration parameter 'task.reset_dx_range' must lie inside task.dx_range")
+    a, b = _interval(cfg, t + "reset_pressure_range", lo=0.0)
+    if a <= cfg["task"]["contact_lost_pressure"] or b >= cfg["task"]["emergency_pressure"]:
+        raise ValueError(
+            "configuration parameter 'task.reset_pressure_range' must lie between "
+            "task.contact_lost_pressure and task.emergency_pressure"
+        )
+    o = "object."
+    if cfg["object"]["shape"] not in SHAPES:
+        raise ValueError(f"configuration parameter 'object.shape' must be one of {SHAPES}, got {cfg['object']['shape']!r}")
+    _num(cfg, o + "width", lo=0.005, hi=0.06)
+    if cfg["object"]["width_range"] is not None:
+        a, b = _interval(cfg, o + "width_range")
+        if a < 0.005 or b > 0.06:
+            raise ValueError("configuration parameter 'object.width_range' must lie within [0.005, 0.06] m")
+    _num(cfg, o + "depth", lo=0.005, hi=0.1)
+    _num(cfg, o + "length", lo=0.005, hi=0.2)
+    _num(cfg, o + "mass", lo=0.0, lo_open=True, hi=2.0)
+    _num(cfg, o + "friction", lo=0.0, lo_open=True, hi=5.0)
+    _vec(cfg, o + "gravity", 3)
+    b = "biotac."
+    for key in ("pdc_baseline", "pac_baseline", "tdc_baseline", "tac_baseline", "electrode_baseline"):
+        _num(cfg, b + key, lo=0.0, hi=4095.0)
+    for key in ("pdc_gain", "pdc_saturation", "pac_tau", "electrode_spread"):
+        _num(cfg, b + key, lo=0.0, lo_open=True)
+    for key in ("pdc_noise", "pac_gain", "pac_noise", "tdc_noise", "tac_noise", "electrode_gain", "electrode_noise"):
+        _num(cfg, b + key, lo=0.0)
+    k = "kinematic."
+    c_opt = _num(cfg, k + "compression_opt", lo=0.0, lo_open=True)
+    _num(cfg, k + "compression_max", lo=c_opt, lo_open=True)
+    _num(cfg, k + "p_max", lo=cfg["task"]["p_desired"], lo_open=True)
+    _vec(cfg, k + "motion_gain", 2, lo=0.0)
+    _vec(cfg, k + "motion_bias", 2)
+    _num(cfg, k + "motion_noise", lo=0.0)
+    _num(cfg, k + "ik_iterations", lo=1, integer=True)
+    m = "mujoco."
+    ts = _num(cfg, m + "timestep", lo=0.0, lo_open=True, hi=cfg["control_dt"])
+    ratio = cfg["control_dt"] / ts
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise ValueError("configuration parameter 'mujoco.timestep' must divide control_dt into whole sub-steps")
+    for key in ("kp", "force_limit"):
+        _num(cfg, m + key, lo=0.0, lo_open=True)
+    for key in ("kv", "joint_damping", "armature"):
+        _num(cfg, m + key, lo=0.0)
+    _num(cfg, m + "ik_iterations", lo=1, integer=True)
+    _num(cfg, m + "settle_steps", lo=1, integer=True)
+    return cfg
