@@ -95,6 +95,7 @@ class EpisodeRecorder:
         self.finished_ids = set()
         self.stats = collections.Counter()
         self.write_ns = 0  # time spent in writer.write, for the µs/message figure
+        self.episode_io_ns = 0  # time spent opening and finishing episode bags
 
     # -- input ---------------------------------------------------------------------------------
     def on_message(self, topic, data, t_ns=None):
@@ -146,6 +147,7 @@ class EpisodeRecorder:
 
     # -- episodes ------------------------------------------------------------------------------
     def _open(self, eid, t):
+        t0 = time.perf_counter_ns()
         name = episode_name(eid)
         writer = BagWriter(self.run_dir / name, self.topics, compress=self.compress, qos=self.qos)
         writer.set_custom_data("dexrl.episode_id", eid)
@@ -157,6 +159,7 @@ class EpisodeRecorder:
         while self.preroll:
             topic, tp, data = self.preroll.popleft()
             self._write(topic, tp, data)
+        self.episode_io_ns += time.perf_counter_ns() - t0
 
     def _write(self, topic, t, data):
         t0 = time.perf_counter_ns()
@@ -165,6 +168,7 @@ class EpisodeRecorder:
         self.stats["written"] += 1
 
     def _finish(self, reason, reason_text):
+        t0 = time.perf_counter_ns()
         ep, self.episode = self.episode, None
         w = ep.writer
         w.set_custom_data("dexrl.steps", ep.steps)
@@ -175,6 +179,7 @@ class EpisodeRecorder:
         path = w.close()
         self.finished_ids.add(ep.id)
         self.stats["episodes"] += 1
+        self.episode_io_ns += time.perf_counter_ns() - t0
         return EpisodeSummary(ep.id, ep.steps, ep.ret, reason, reason_text, ep.policy_id, str(path),
                               dict(w.counts))
 

@@ -1,12 +1,160 @@
-"""The sample_collector node (not implemented yet)."""
+"""The sample_collector node: records the graph's topics and writes each episode as a rosbag2
+bag in MCAP storage under ``<output_dir>/<run_name>/episode_<id>/``, then announces it on
+``episodes`` (dexrl_msgs/EpisodeSummary, QOS_EVENTS).
+
+All subscriptions are ``raw=True``: the CDR bytes go straight into the bag (a few µs per
+message). Only TaskState messages are decoded (episode id, end flags, reward). Episode logic and
+bag writing live in :mod:`dexrl_ros.bags.recorder` / :mod:`dexrl_ros.bags.writer`.
+
+An empty topic-name parameter disables recording of that topic (task_state cannot be disabled).
+"""
 
 import sys
+import time
 
-from dexrl_ros.nodes._unbuilt import not_implemented
+from rclpy.node import Node
+
+from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_STREAM, TOPIC_COMMAND, TOPIC_EPISODES,
+                                    TOPIC_FINGERTIPS, TOPIC_JOINT_STATES, TOPIC_POLICY, TOPIC_SAFETY,
+                                    TOPIC_TACTILE, TOPIC_TASK_STATE, Param, ParameterError, declare_params,
+                                    run_node)
+
+NODE_NAME = "sample_collector"
+
+# parameter name -> (default topic, message type, latched)
+TOPIC_PARAMS = {
+    "tactile_topic": (TOPIC_TACTILE, "dexrl_msgs/msg/BioTacArray", False),
+    "fingertips_topic": (TOPIC_FINGERTIPS, "dexrl_msgs/msg/FingertipState", False),
+    "joint_states_topic": (TOPIC_JOINT_STATES, "sensor_msgs/msg/JointState", False),
+    "command_topic": (TOPIC_COMMAND, "dexrl_msgs/msg/FingertipCommand", False),
+    "task_state_topic": (TOPIC_TASK_STATE, "dexrl_msgs/msg/TaskState", False),
+    "safety_topic": (TOPIC_SAFETY, "dexrl_msgs/msg/SafetyStatus", True),
+    "policy_topic": (TOPIC_POLICY, "dexrl_msgs/msg/PolicyParams", True),
+}
+
+PARAMS = (
+    Param("output_dir", "bags", "Folder that holds the run folders.", read_only=True),
+    Param("run_name", "", "Run folder name under output_dir; empty: run_<UTC timestamp>.", read_only=True),
+    Param("compression", True, "zstd chunk compression of the MCAP storage (a plain .mcap either way).",
+          read_only=True),
+    Param("preroll_max_messages", 5000, "Messages kept while no episode is open (they go into the next "
+          "episode's bag; the sensor frame of step 0 precedes its task state).", low=0, high=10_000_000,
+          read_only=True),
+    Param("episodes_topic", TOPIC_EPISODES, "Where finished episodes are announced.", read_only=True),
+) + tuple(
+    Param(name, default, f"Topic recorded ({msgtype}); empty: not recorded.", read_only=True)
+    for name, (default, msgtype, _) in TOPIC_PARAMS.items()
+)
+
+
+def _import_type(msgtype):
+    import importlib
+
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class Collector(Node):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        from dexrl_msgs.msg import EpisodeSummary
+
+        from dexrl_ros.bags.recorder import EpisodeRecorder
+        from dexrl_ros.bags.types import msgdef, typestore
+
+        self.p = declare_params(self, PARAMS)
+        if not self.p["task_state_topic"]:
+            raise ParameterError("parameter 'task_state_topic' must not be empty: episodes are cut on it")
+        run = self.p["run_name"] or time.strftime("run_%Y%m%d_%H%M%S", time.gmtime())
+        if "/" in run or run.startswith("."):
+            raise ParameterError(f"parameter 'run_name' must be a plain folder name, got {run!r}")
+        typestore()  # build the type definitions now, not in the first callback
+        self._Summary = EpisodeSummary
+        topics, latched, wanted = {}, [], []
+        task_topic = None
+        for pname, (_, msgtype, is_latched) in TOPIC_PARAMS.items():
+            if not self.p[pname]:
+                continue
+            msgdef(msgtype)
+            topic = self.resolve_topic_name(self.p[pname])  # fully qualified (namespace, remapping)
+            topics[topic] = msgtype
+            wanted.append((topic, msgtype, is_latched))
+            if is_latched:
+                latched.append(topic)
+            if pname == "task_state_topic":
+                task_topic = topic
+        self.run_dir = f"{self.p['output_dir']}/{run}"
+        self.recorder = EpisodeRecorder(self.run_dir, topics, task_topic, latched_topics=latched,
+                                        compress=self.p["compression"],
+                                        preroll_max=self.p["preroll_max_messages"],
+                                        clock=self._now_ns, custom_data={"dexrl.run": run})
+        self.cb_ns = 0
+        self.subs = [
+            self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
+                                     QOS_LATCHED if is_latched else QOS_STREAM, raw=True)
+            for topic, msgtype, is_latched in wanted
+        ]
+        self.pub = self.create_publisher(EpisodeSummary, self.p["episodes_topic"], QOS_EVENTS)
+        self.get_logger().info(f"recording {len(topics)} topics into {self.run_dir}/ "
+                               f"(episodes cut on {task_topic})")
+
+    def _now_ns(self):
+        return self.get_clock().now().nanoseconds
+
+    def _make_callback(self, topic):
+        def callback(data):
+            t0 = time.perf_counter_ns()
+            try:
+                done = self.recorder.on_message(topic, data)
+            except Exception as exc:  # a failing disk must not kill the graph's recorder silently
+                self.get_logger().error(f"cannot record a message on {topic}: {exc}")
+                return
+            for summary in done:
+                self._announce(summary)
+            self.cb_ns += time.perf_counter_ns() - t0
+
+        return callback
+
+    def _announce(self, s):
+        m = self._Summary()
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.episode_id = int(s.episode_id)
+        m.steps = int(s.steps)
+        m.episode_return = float(s.episode_return)
+        m.reason = int(s.reason)
+        m.reason_text = s.reason_text
+        m.policy_id = s.policy_id
+        m.bag_path = s.bag_path
+        try:
+            self.pub.publish(m)
+        except Exception as exc:  # context already shut down (SIGTERM)
+            self.get_logger().warning(f"episode {s.episode_id} finished but not announced: {exc}")
+        self.get_logger().info(f"episode {s.episode_id}: {s.steps} steps, return {s.episode_return:.3f}, "
+                               f"end {s.reason_text} -> {s.bag_path}")
+
+    def close(self):
+        rec = getattr(self, "recorder", None)
+        if rec is None:
+            return
+        try:
+            s = rec.close()
+        except Exception as exc:
+            self.get_logger().error(f"cannot finish the open episode: {exc}")
+            s = None
+        if s is not None:
+            self._announce(s)
+        n = rec.stats["received"]
+        if n:
+            eps = max(1, rec.stats["episodes"])
+            self.get_logger().info(
+                f"{n} messages received, {rec.stats['written']} written, {rec.stats['episodes']} episodes; "
+                f"{(self.cb_ns - rec.episode_io_ns) / n / 1e3:.1f} us/message in callbacks "
+                f"({rec.write_ns / max(1, rec.stats['written']) / 1e3:.1f} us of it in bag writes), "
+                f"{rec.episode_io_ns / eps / 1e6:.1f} ms per episode to open+finish its bag")
 
 
 def main(args=None):
-    return not_implemented("sample_collector")
+    return run_node(lambda: Collector(), args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,130 @@
+"""The sample_collector node over DDS: a synthetic episode published from the test process is
+written as a bag that reads back with rosbags and with the mcap reader; the summary is announced."""
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, PolicyParams,
+                            SafetyStatus, TaskState)
+from sensor_msgs.msg import JointState
+
+from dexrl_ros.bags.reader import Bag, Report
+from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_STREAM
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import synth  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+TYPES = {"/tactile": BioTacArray, "/fingertips": FingertipState, "/joint_states": JointState,
+         "/command": FingertipCommand, "/task_state": TaskState, "/safety/status": SafetyStatus,
+         "/policy": PolicyParams}
+LATCHED = {"/safety/status", "/policy"}
+
+pytestmark = pytest.mark.timeout(90)
+
+
+def _spin_until(executor, cond, timeout, proc=None):
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            break
+        executor.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+def test_collector_writes_episode_bags(rclpy_context, ros_env, tmp_path):
+    node = Node("collector_test_publisher", context=rclpy_context)
+    pubs = {t: node.create_publisher(cls, t, QOS_LATCHED if t in LATCHED else QOS_STREAM)
+            for t, cls in TYPES.items()}
+    summaries = []
+    node.create_subscription(EpisodeSummary, "/episodes", summaries.append, QOS_EVENTS)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    # latched state first: transient_local delivers it to the collector when it joins
+    pubs["/policy"].publish(synth.serialize_message(synth.policy("p7")))
+    pubs["/safety/status"].publish(synth.serialize_message(synth.safety()))
+    proc = subprocess.Popen(
+        [str(ROOT / ".venv/bin/sample_collector"), "--ros-args", "--params-file",
+         str(ROOT / "config/sample_collector.yaml"), "-p", f"output_dir:={tmp_path}", "-p", "run_name:=run1"],
+        env=ros_env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert _spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()),
+                           30, proc), "collector did not subscribe to all topics"
+        _spin_until(executor, lambda: node.count_publishers("/episodes") > 0, 10, proc)
+        # discovery is asymmetric: the collector's readers may match a little after our writers
+        # see them; give the transient_local history (policy, safety status) time to arrive
+        _spin_until(executor, lambda: False, 1.5)
+        ep0 = synth.episode_messages(0, 40, "terminal", policy_id="p7")
+        ep1 = synth.episode_messages(1, 25, None, policy_id="p7", t0_ns=1_700_000_010_000_000_000)
+        ep2 = synth.episode_messages(2, 10, None, policy_id="p7", t0_ns=1_700_000_020_000_000_000)
+        for i, (topic, _, data) in enumerate(ep0 + ep1 + ep2):
+            pubs[topic].publish(data)
+            if i % 5 == 4:
+                executor.spin_once(timeout_sec=0.001)  # ~1000-2000 messages/s
+        assert _spin_until(executor, lambda: len(summaries) >= 2, 20, proc), "episode summaries not announced"
+        time.sleep(0.5)  # let the collector take in the rest of episode 2
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out = proc.communicate(timeout=20)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out = proc.communicate()[0]
+        executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, out
+    s0, s1 = summaries[0], summaries[1]
+    assert (s0.episode_id, s0.steps, s0.reason, s0.policy_id) == (0, 40, TaskState.REASON_OVER_PRESSURE, "p7"), out
+    expected_return = sum(synth.reward_of(*synth.state_of(0, k)) for k in range(39)) + synth.TERMINAL_COST
+    assert s0.episode_return == pytest.approx(expected_return, rel=1e-12)
+    assert (s1.episode_id, s1.steps, s1.reason) == (1, 25, TaskState.REASON_ABORTED), out
+    run = tmp_path / "run1"
+    assert Path(s0.bag_path) == run / "episode_000000"
+    # episode 2 was open at shutdown: finished as aborted, complete
+    bags = sorted(p.name for p in run.iterdir())
+    assert bags == ["episode_000000", "episode_000001", "episode_000002"], bags
+    # DDS does not order messages across topics: only the task states (which cut the episodes)
+    # have exact per-episode counts; every other message is in exactly one bag
+    published = {}
+    for topic, _, _ in ep0 + ep1 + ep2:
+        published[topic] = published.get(topic, 0) + 1
+    report = Report()
+    totals = {}
+    for name in bags:
+        with Bag(run / name, report) as bag:
+            for t, i in bag.topics.items():
+                totals[t] = totals.get(t, 0) + i.count
+            assert bag.topics["/policy"].count == 1 and bag.topics["/safety/status"].count == 1, name
+    assert report.warnings == []
+    assert totals == dict(published, **{"/policy": 3, "/safety/status": 3})
+    # rosbags
+    with Bag(run / "episode_000000", report) as bag:
+        ts = [r.msg for r in bag.records(["/task_state"])]
+        assert [m.step for m in ts] == list(range(40)) and ts[-1].terminal
+        n0 = {t: i.count for t, i in bag.topics.items()}
+    # mcap + mcap_ros2 decoder
+    from mcap_ros2.reader import read_ros2_messages
+
+    counts = {}
+    last = None
+    for m in read_ros2_messages(str(run / "episode_000000" / "episode_000000.mcap")):
+        counts[m.channel.topic] = counts.get(m.channel.topic, 0) + 1
+        if m.channel.topic == "/task_state":
+            last = m.ros_msg
+    assert counts == {t: n for t, n in n0.items() if n} and counts["/task_state"] == 40
+    assert last.terminal and last.reward == synth.TERMINAL_COST
+    # the metadata.yaml a `ros2 bag info` reads
+    meta = (run / "episode_000000" / "metadata.yaml").read_text()
+    assert "storage_identifier: mcap" in meta and f"message_count: {sum(n0.values())}" in meta
+    with Bag(run / "episode_000001") as bag:
+        assert bag.topics["/task_state"].count == 25
+    print(out)
+    assert "us/message" in out
