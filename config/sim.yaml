@@ -64,10 +64,10 @@ kinematic:                 # the thesis's own simulation (Fig 4.4, 4.5)
 
 mujoco:
   timestep: 0.002          # s; control_dt / timestep physics sub-steps per control period
-  kp: 3.0                  # N m / rad, position actuator gain
-  kv: 0.08                 # N m s / rad, actuator damping
+  kp: 10.0                 # N m / rad, position actuator gain
+  kv: 0.15                 # N m s / rad, actuator damping
   force_limit: 0.7         # N m, actuator torque limit (Allegro: ~0.7 N m)
   joint_damping: 0.02      # N m s / rad
-  armature: 0.002          # kg m^2, reflected rotor inertia
-  ik_iterations: 3
+  armature: 0.0005         # kg m^2, reflected rotor inertia
+  ik_iterations: 1
   settle_steps: 60         # max control periods to close the grip at reset

@@ -72,7 +72,14 @@ class BioTacModel:
         self._ramp = self.alpha * (1.0 - self._ak) / (1.0 - self.alpha)
         self.e_base = self.p["electrode_baseline"] + ELECTRODE_OFFSETS
         self._spread2 = 2.0 * self.p["electrode_spread"] ** 2
-        self._out = np.empty((n, 3 + N_PAC + N_ELECTRODES))
+        self._dirs_T = np.ascontiguousarray(ELECTRODE_DIRS.T)
+        p = self.p
+        self._noise_scale = np.concatenate(
+            [[p["pdc_noise"], p["tdc_noise"], p["tac_noise"]], np.full(N_PAC, p["pac_noise"]), np.full(N_ELECTRODES, p["electrode_noise"])]
+        )
+        self._base_row = np.concatenate(
+            [[p["pdc_baseline"], p["tdc_baseline"], p["tac_baseline"]], np.full(N_PAC, p["pac_baseline"]), self.e_base]
+        )
         self.reset()
 
     def reset(self, force=None):
@@ -85,32 +92,28 @@ class BioTacModel:
         Returns dict pdc (n,), tdc (n,), tac (n,), pac (n, 22), electrodes (n, 19), all int32.
         """
         p = self.p
-        n = self.n
         F = np.maximum(np.asarray(force, float), 0.0)
-        noise = rng.standard_normal(n * (3 + N_PAC + N_ELECTRODES))
-        z_pdc = noise[:n]
-        z_tdc = noise[n : 2 * n]
-        z_tac = noise[2 * n : 3 * n]
-        z_pac = noise[3 * n : 3 * n + n * N_PAC].reshape(n, N_PAC)
-        z_el = noise[3 * n + n * N_PAC :].reshape(n, N_ELECTRODES)
-
+        # baseline + noise for every channel at once: columns pdc, tdc, tac, pac[22], electrodes[19]
+        out = rng.standard_normal((self.n, 3 + N_PAC + N_ELECTRODES))
+        out *= self._noise_scale
+        out += self._base_row
         S = p["pdc_saturation"]
-        out = self._out
-        out[:, 0] = p["pdc_baseline"] + S * np.tanh(p["pdc_gain"] * F / S) + p["pdc_noise"] * z_pdc
-
-        delta = (F - self.f_prev) / N_PAC  # force change per pac sample
-        y = self._ak[None, :] * self.hp[:, None] + delta[:, None] * self._ramp[None, :]
+        out[:, 0] += S * np.tanh(F * (p["pdc_gain"] / S))
+        delta = (F - self.f_prev) * (1.0 / N_PAC)  # force change per pac sample
+        y = np.multiply.outer(self.hp, self._ak)
+        y += np.multiply.outer(delta, self._ramp)
         self.hp = y[:, -1].copy()
         self.f_prev = F
-        out[:, 3 : 3 + N_PAC] = p["pac_baseline"] + p["pac_gain"] * y + p["pac_noise"] * z_pac
-
-        out[:, 1] = p["tdc_baseline"] + p["tdc_noise"] * z_tdc
-        out[:, 2] = p["tac_baseline"] + p["tac_noise"] * z_tac
-
-        cosang = np.asarray(contact_dir, float) @ ELECTRODE_DIRS.T  # (n, 19)
-        # Gaussian in the angle, evaluated via 1 - cos(angle) ~ angle^2 / 2 (no arccos needed)
-        resp = np.exp((cosang - 1.0) / self._spread2 * 2.0)
-        out[:, 3 + N_PAC :] = self.e_base[None, :] - p["electrode_gain"] * F[:, None] * resp + p["electrode_noise"] * z_el
-
-        qv = np.clip(np.rint(out), 0, ADC_MAX).astype(np.int32)
+        y *= p["pac_gain"]
+        out[:, 3 : 3 + N_PAC] += y
+        cosang = np.dot(contact_dir, self._dirs_T)  # (n, 19)
+        # Gaussian in the angle, evaluated via angle^2 ~ 2 (1 - cos(angle)) (no arccos needed)
+        cosang -= 1.0
+        cosang *= 2.0 / self._spread2
+        resp = np.exp(cosang)
+        resp *= (-p["electrode_gain"] * F)[:, None]
+        out[:, 3 + N_PAC :] += resp
+        np.rint(out, out=out)
+        np.clip(out, 0, ADC_MAX, out=out)
+        qv = out.astype(np.int32)
         return {"pdc": qv[:, 0], "tdc": qv[:, 1], "tac": qv[:, 2], "pac": qv[:, 3 : 3 + N_PAC], "electrodes": qv[:, 3 + N_PAC :]}

@@ -71,12 +71,12 @@ DEFAULTS = {
     },
     "mujoco": {
         "timestep": 0.002,
-        "kp": 3.0,
-        "kv": 0.08,
+        "kp": 10.0,
+        "kv": 0.15,
         "force_limit": 0.7,
         "joint_damping": 0.02,
-        "armature": 0.002,
-        "ik_iterations": 3,
+        "armature": 0.0005,
+        "ik_iterations": 1,
         "settle_steps": 60,
     },
 }

@@ -1,0 +1,228 @@
+"""MuJoCo backend: the physical Allegro hand model with BioTac fingertips pinching an object.
+
+One control period (``control_dt``, 10 ms) = ``control_dt / mujoco.timestep`` physics sub-steps
+with the position-actuator targets held. The task action moves the tip *targets* (and so the
+joint targets, through the shared DLS IK of :class:`~dexrl_ros.sim.backend.PinchController`):
+pressing a target into the object makes the position controllers push, and the contact normal
+force on each BioTac drives the BioTac model (pdc, pac, electrodes).
+
+Reset: open the hand, resize and re-place the object between index and thumb, move the tips to
+random positions (random dx, pinch centre jitter), then -- with gravity off -- close the pinch
+along z until the grip pressure reaches a random value in ``task.reset_pressure_range`` (at
+most ``mujoco.settle_steps`` control periods), switch gravity on and let it settle for a few
+periods. The simulated clock restarts at 0 after the reset.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from . import hand_spec as hs
+from .backend import HandBackend, HandObservation, PinchController
+from .biotac import BioTacModel
+from .model import build_model
+
+
+class MujocoBackend(HandBackend):
+    name = "mujoco"
+
+    def __init__(self, config=None):
+        super().__init__(config)
+        cfg = self.cfg
+        self.model = build_model(cfg)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.n_sub = int(round(self.control_dt / m.opt.timestep))
+        self.ctrl = PinchController(cfg, cfg["mujoco"]["ik_iterations"])
+        self.biotac = BioTacModel(cfg, self.control_dt)
+        self._base = cfg["biotac"]["pdc_baseline"]
+        self._gravity = np.array(cfg["object"]["gravity"], float)
+        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in hs.JOINT_NAMES])
+        self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in hs.JOINT_NAMES])
+        self._sites = np.array([m.site(f"{f}_tip").id for f in hs.FINGERS])
+        self._tip_bodies = np.array([m.body(f"{f}_distal").id for f in hs.FINGERS])
+        self._biotac_geom = {m.geom(f"{f}_biotac").id: i for i, f in enumerate(hs.FINGERS)}
+        self._obj_body = m.body("object").id
+        self._obj_geom = m.geom("object").id
+        self._obj_jnt = m.joint("object_free").id
+        self._obj_qadr = m.jnt_qposadr[self._obj_jnt]
+        self._obj_dadr = m.jnt_dofadr[self._obj_jnt]
+        self._size0 = m.geom_size[self._obj_geom].copy()
+        self._shape = cfg["object"]["shape"]
+        self._force6 = np.zeros(6)
+        self._renderer = None
+        self._obs = None
+        self.warnings = 0
+        self.reset(seed=None)
+
+    # --- object -------------------------------------------------------------------------
+    def _set_width(self, w):
+        m = self.model
+        g = self._obj_geom
+        size = self._size0.copy()
+        if self._shape == "box":
+            size[2] = 0.5 * w
+            half = size[:3]
+        else:
+            size[0] = 0.5 * w
+            half = np.array([size[0], size[1], size[0]])
+        m.geom_size[g] = size
+        m.geom_rbound[g] = float(np.linalg.norm(half))
+        m.geom_aabb[g, 3:] = half if self._shape == "box" else np.array([size[0], size[0], size[1]])
+        self.object_width = float(w)
+
+    # --- sensing ------------------------------------------------------------------------
+    def _contacts(self):
+        """Per-finger normal force (4,) and contact direction in the sensor frame (4, 3)."""
+        m, d = self.model, self.data
+        force = np.zeros(4)
+        dirs = np.zeros((4, 3))
+        dirs[:, 0] = 1.0
+        acc = np.zeros((4, 3))
+        for i in range(d.ncon):
+            c = d.contact[i]
+            f1 = self._biotac_geom.get(c.geom1)
+            f2 = self._biotac_geom.get(c.geom2)
+            if f1 is None and f2 is None:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._force6)
+            fn = abs(self._force6[0])
+            if fn <= 0.0:
+                continue
+            for f in (f1, f2):
+                if f is None:
+                    continue
+                force[f] += fn
+                acc[f] += fn * (c.pos - d.site_xpos[self._sites[f]])
+        for f in range(4):
+            if force[f] > 0.0:
+                v = d.xmat[self._tip_bodies[f]].reshape(3, 3).T @ acc[f]
+                n = np.linalg.norm(v)
+                if n > 1e-12:
+                    dirs[f] = v / n
+        return force, dirs
+
+    def _make_obs(self):
+        d = self.data
+        force, dirs = self._contacts()
+        bt = self.biotac.step(force, dirs, self.rng)
+        tips = d.site_xpos[self._sites].copy()
+        self._obs = HandObservation(
+            joint_names=self.joint_names,
+            joint_positions=d.qpos[self._qadr].copy(),
+            joint_velocities=d.qvel[self._dadr].copy(),
+            joint_efforts=d.actuator_force.copy(),
+            joint_targets=self.ctrl.q.copy(),
+            fingertip_positions=tips,
+            relative_tip=np.array([tips[0, 0] - tips[3, 0], tips[0, 2] - tips[3, 2]]),
+            pdc=bt["pdc"],
+            tdc=bt["tdc"],
+            tac=bt["tac"],
+            pac=bt["pac"],
+            electrodes=bt["electrodes"],
+            pressure=bt["pdc"] - self._base,
+            normal_force=force,
+            object_width=self.object_width,
+            object_position=d.xpos[self._obj_body].copy(),
+            time=self.time,
+        )
+        return self._obs
+
+    def _advance(self):
+        d = self.data
+        d.ctrl[:] = self.ctrl.q
+        mujoco.mj_step(self.model, d, nstep=self.n_sub)
+        self.time += self.control_dt
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            self.warnings += 1
+            raise FloatingPointError("MuJoCo simulation became non-finite")
+
+    # --- interface ----------------------------------------------------------------------
+    def reset(self, seed=None, object_width=None):
+        self._seed(seed)
+        w = self._draw_width(object_width)
+        m, d = self.model, self.data
+        t = self.cfg["task"]
+        rng = self.rng
+        mujoco.mj_resetData(m, d)
+        self._set_width(w)
+        dx0 = float(rng.uniform(*t["reset_dx_range"]))
+        p0 = float(rng.uniform(*t["reset_pressure_range"]))
+        jitter = rng.uniform(-0.002, 0.002, size=2)
+        q0 = hs.nominal_posture()
+        ti0 = self.ctrl.index.fk(q0[0:4])
+        tt0 = self.ctrl.thumb.fk(q0[12:16])
+        center = 0.5 * (ti0 + tt0) + np.array([jitter[0], 0.0, jitter[1]])
+        # index pad bottom (index distal ~horizontal) and object centre below it
+        gap = 0.003
+        z_top = center[2] + 0.5 * (w + 2 * hs.BIOTAC_RADIUS) + gap
+        dz_open = w + 2 * hs.BIOTAC_RADIUS + 2 * gap + 0.004
+        ti, tt = self.ctrl.pinch_targets(center, dx0, dz_open)
+        ti[2] = z_top
+        tt[2] = z_top - dz_open
+        self.ctrl.set_posture(q0)
+        self.ctrl.solve(ti, tt, iters=80)
+        d.qpos[self._qadr] = self.ctrl.q
+        d.qvel[:] = 0.0
+        obj_z = self.ctrl.tip_index[2] - hs.BIOTAC_RADIUS - gap - 0.5 * w
+        qa = self._obj_qadr
+        d.qpos[qa : qa + 3] = (self.ctrl.tip_index[0], 0.5 * hs.FINGER_SPACING, obj_z)
+        d.qpos[qa + 3 : qa + 7] = (1.0, 0.0, 0.0, 0.0)
+        d.ctrl[:] = self.ctrl.q
+        mujoco.mj_forward(m, d)
+        self.biotac.reset()
+        # close the pinch without gravity until the grip pressure reaches p0
+        m.opt.gravity[:] = 0.0
+        try:
+            reached = False
+            for k in range(int(self.cfg["mujoco"]["settle_steps"])):
+                force, _ = self._contacts()
+                p = self.cfg["biotac"]["pdc_saturation"] * np.tanh(self.cfg["biotac"]["pdc_gain"] * force / self.cfg["biotac"]["pdc_saturation"])
+                avg = 0.5 * (p[0] + p[3])
+                if avg >= p0 and min(p[0], p[3]) > t["contact_lost_pressure"]:
+                    reached = True
+                    break
+                step = 0.001 if avg < 0.3 * p0 else 0.0003
+                self.ctrl.apply((0.0, -step))
+                # hold the object still while the fingers close on it
+                d.qvel[self._obj_dadr : self._obj_dadr + 6] *= 0.0
+                self._advance()
+            self.reset_reached = reached
+        finally:
+            m.opt.gravity[:] = self._gravity
+        for _ in range(3):
+            self._advance()
+        self.time = 0.0
+        force, _ = self._contacts()
+        self.biotac.reset(force)
+        return self._make_obs()
+
+    def step(self, action):
+        mm = self.ctrl.metric(action)
+        self.ctrl.apply(mm)
+        self._advance()
+        return self._make_obs()
+
+    def open_grip(self):
+        self.ctrl.open_step()
+        self._advance()
+        return self._make_obs()
+
+    def observation(self):
+        return self._obs
+
+    # --- rendering ----------------------------------------------------------------------
+    def render(self, width=640, height=480, camera="oblique"):
+        """RGB image (height, width, 3) uint8 of the current state (offscreen, MUJOCO_GL)."""
+        if self._renderer is None or self._renderer.width != width or self._renderer.height != height:
+            if self._renderer is not None:
+                self._renderer.close()
+            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
