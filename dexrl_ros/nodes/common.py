@@ -1,0 +1,261 @@
+"""What every dexrl_ros node shares: parameter declaration with descriptors and validation,
+QoS profiles, topic names, and the ``main()`` wrapper (init, spin, clean shutdown).
+
+Each node module lists its parameters as a tuple of :class:`Param`. ``declare_params`` declares
+them all with a ``ParameterDescriptor`` (description, numeric range, read_only), validates the
+values it got from the parameter file and ``-p`` overrides, and rejects names that the node does
+not know (a typo in a parameter file is an error, not a silently ignored line). Problems raise
+:class:`ParameterError`, which ``run_node`` prints as one clear line and exits 2.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# ---------------------------------------------------------------------------------------------
+# Topic and service names (relative: a namespace, e.g. -r __ns:=/hand1, moves the whole graph)
+# ---------------------------------------------------------------------------------------------
+TOPIC_JOINT_STATES = "joint_states"  # sensor_msgs/JointState
+TOPIC_TACTILE = "tactile"  # dexrl_msgs/BioTacArray
+TOPIC_FINGERTIPS = "fingertips"  # dexrl_msgs/FingertipState
+TOPIC_COMMAND = "command"  # dexrl_msgs/FingertipCommand
+TOPIC_SAFETY = "safety/status"  # dexrl_msgs/SafetyStatus
+TOPIC_TASK_STATE = "task_state"  # dexrl_msgs/TaskState
+TOPIC_POLICY = "policy"  # dexrl_msgs/PolicyParams
+TOPIC_EPISODES = "episodes"  # dexrl_msgs/EpisodeSummary
+TOPIC_PROGRESS = "learner/progress"  # dexrl_msgs/LearnerProgress
+TOPIC_DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
+SRV_HAND_RESET = "hand/reset"  # dexrl_msgs/ResetEpisode
+SRV_SAFETY_RESET = "safety/reset"  # std_srvs/Trigger
+
+# ---------------------------------------------------------------------------------------------
+# QoS
+# ---------------------------------------------------------------------------------------------
+#: latched state: the latest value reaches late joiners (policy, safety status)
+QOS_LATCHED = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+#: the per-step data path (sensor frames, commands, task states): reliable, so that lockstep
+#: never loses a step, with a queue deep enough for a slow recorder
+QOS_STREAM = QoSProfile(
+    depth=200,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+#: episode summaries and learner progress: rare, must not be lost, late joiners may catch up
+QOS_EVENTS = QoSProfile(
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameters
+# ---------------------------------------------------------------------------------------------
+class ParameterError(ValueError):
+    """A parameter is missing, of the wrong type, out of range, or unknown."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One node parameter: its default fixes its type (float, int, bool, str, or a list of
+    float/int/str). ``choices`` restricts strings; ``low``/``high`` bound numbers (inclusive)."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = False
+    choices: tuple | None = None
+    length: int | None = None  # exact length for list parameters
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = self.description
+        if self.choices:
+            text += " One of: " + ", ".join(map(str, self.choices)) + "."
+        d = ParameterDescriptor(name=self.name, description=text, read_only=self.read_only)
+        if isinstance(self.default, bool):
+            return d
+        if isinstance(self.default, float) and (self.low is not None or self.high is not None):
+            d.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(self.low if self.low is not None else -sys.float_info.max),
+                    to_value=float(self.high if self.high is not None else sys.float_info.max),
+                    step=0.0,
+                )
+            ]
+        elif isinstance(self.default, int) and (self.low is not None or self.high is not None):
+            d.integer_range = [
+                IntegerRange(
+                    from_value=int(self.low if self.low is not None else -(2**63)),
+                    to_value=int(self.high if self.high is not None else 2**63 - 1),
+                    step=1,
+                )
+            ]
+        return d
+
+    def check(self, value: Any) -> Any:
+        """Validate one value (type, range, choices, finiteness); return it normalised."""
+        kind = type(self.default)
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if kind is list:
+            if not isinstance(value, (list, tuple)):
+                raise ParameterError(f"parameter '{self.name}' must be a list, got {value!r}")
+            value = list(value)
+            if self.length is not None and len(value) != self.length:
+                raise ParameterError(
+                    f"parameter '{self.name}' must have {self.length} entries, got {len(value)}"
+                )
+            elem = type(self.default[0]) if self.default else None
+            if elem is float:
+                value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+            if elem is not None and not all(isinstance(v, elem) and not isinstance(v, bool) for v in value):
+                raise ParameterError(f"parameter '{self.name}' must be a list of {elem.__name__}, got {value!r}")
+            for v in value:
+                self._check_number(v)
+            return value
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise ParameterError(
+                f"parameter '{self.name}' must be of type {kind.__name__}, got {type(value).__name__} {value!r}"
+            )
+        self._check_number(value)
+        if self.choices is not None and value not in self.choices:
+            raise ParameterError(
+                f"parameter '{self.name}' is {value!r}; it must be one of {', '.join(map(repr, self.choices))}"
+            )
+        return value
+
+    def _check_number(self, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ParameterError(f"parameter '{self.name}' must be finite, got {v!r}")
+        if self.low is not None and v < self.low:
+            raise ParameterError(f"parameter '{self.name}' is {v!r}, below its minimum {self.low!r}")
+        if self.high is not None and v > self.high:
+            raise ParameterError(f"parameter '{self.name}' is {v!r}, above its maximum {self.high!r}")
+
+
+# names rclpy declares by itself
+_BUILTIN_PARAMS = {"use_sim_time", "start_type_description_service"}
+
+
+def declare_params(node, specs: Sequence[Param]) -> dict:
+    """Declare ``specs`` on ``node``; return {name: validated value}.
+
+    Raises ParameterError naming the parameter for a wrong type, an out-of-range value, or a
+    parameter given in the file / on the command line that the node does not declare.
+    """
+    known = {p.name for p in specs}
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    unknown = sorted(set(overrides) - known - _BUILTIN_PARAMS)
+    if unknown:
+        raise ParameterError(
+            f"node '{node.get_name()}' has no parameter(s) {', '.join(map(repr, unknown))} "
+            f"(known: {', '.join(sorted(known))})"
+        )
+    values = {}
+    for p in specs:
+        try:
+            param = node.declare_parameter(p.name, p.default, p.descriptor())
+        except Exception as exc:  # rclpy raises its own types for wrong types / ranges
+            raise ParameterError(f"parameter '{p.name}': {exc}") from None
+        values[p.name] = p.check(param.value)
+    return values
+
+
+def live_params(node, specs: Sequence[Param], values: dict, on_change=None):
+    """Let non-read-only parameters change at run time (ros2 param set): each new value is
+    validated with the same checks; accepted ones are written into ``values`` and
+    ``on_change(name, value)`` is called."""
+    by_name = {p.name: p for p in specs}
+
+    def callback(params):
+        staged = {}
+        for prm in params:
+            spec = by_name.get(prm.name)
+            if spec is None:
+                continue
+            try:
+                staged[prm.name] = spec.check(prm.value)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        values.update(staged)
+        if on_change:
+            for k, v in staged.items():
+                on_change(k, v)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+
+
+# ---------------------------------------------------------------------------------------------
+# main()
+# ---------------------------------------------------------------------------------------------
+def run_node(node_factory, args=None, executor_factory=None) -> int:
+    """Init rclpy with ``args`` (default sys.argv), build the node, spin until Ctrl-C/SIGTERM or
+    until the node calls ``request_shutdown()``, shut down cleanly. Returns the exit code."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    argv = sys.argv if args is None else args
+    try:
+        # our own SIGINT/SIGTERM handling: the callback in progress finishes, then the loop ends
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # malformed --ros-args / params file
+        print(f"error: cannot start: {_first_line(exc)}", file=sys.stderr)
+        return 2
+    stop = {"now": False}
+
+    def _on_signal(*_):
+        stop["now"] = True
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        executor = executor_factory() if executor_factory else SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop["now"] and not getattr(node, "shutdown_requested", False):
+            executor.spin_once(timeout_sec=0.1)
+        code = int(getattr(node, "exit_code", 0))
+        linger = time.monotonic() + 0.5  # let the last messages and service replies go out
+        while rclpy.ok() and not stop["now"] and time.monotonic() < linger:
+            executor.spin_once(timeout_sec=0.05)
+    except ParameterError as exc:
+        print(f"error: bad parameter: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            closer = getattr(node, "close", None)
+            if closer:
+                closer()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
