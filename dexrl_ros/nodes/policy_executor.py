@@ -1,12 +1,287 @@
-"""The policy_executor node (not implemented yet)."""
+"""policy_executor: runs the Gaussian policy on the hand, one action per sensor frame.
+
+Receives ``policy`` (PolicyParams, transient_local: the latest policy arrives on start) and
+rebuilds the policy from it alone; a malformed or unsafe one (wrong dimensions, non-finite,
+Sigma not positive definite, features of the wrong dimension) is rejected with a logged reason
+and the old policy stays in force. For every sensor frame (``tactile`` + ``fingertips`` with the
+same seq) it computes the task state and reward with :mod:`dexrl_ros.sim.task`, publishes
+``task_state`` samples, and sends ``command`` (sampled action, or the mean when ``explore`` is
+false). Episodes of ``episode_steps`` actions; between them it calls ``hand/reset`` and, when
+the safety monitor is stopped and ``auto_reset_safety`` is set, ``safety/reset``. The context
+dx_d is the live parameter ``dx_desired``, or sampled per episode (``sample_dx_desired``).
+
+The episode logic is :class:`dexrl_ros.execution.EpisodeRunner` (no ROS).
+"""
 
 import sys
+import time
 
-from dexrl_ros.nodes._unbuilt import not_implemented
+import numpy as np
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, PolicyParams, SafetyStatus, TaskState
+from dexrl_msgs.srv import ResetEpisode
+from dexrl_ros.execution import EpisodeRunner, Observation
+from dexrl_ros.learning.policy import GaussianPolicy
+from dexrl_ros.nodes import common
+from dexrl_ros.nodes.common import Param
+from dexrl_ros.nodes.convert import msg_to_policy_dict
+from dexrl_ros.sim.config import load_config
+
+PARAMS = (
+    Param("task_config", "", "Path of a sim.yaml whose 'task' and 'biotac' sections define the task; "
+          "empty: the package defaults.", read_only=True),
+    Param("episode_steps", 100, "Actions per episode.", 1, 100000),
+    Param("episodes", 0, "Stop after this many episodes (0: run until shut down).", 0, 10**9),
+    Param("explore", True, "Sample actions from the policy (true) or take its mean (false)."),
+    Param("dx_desired", 0.0, "Context dx_d [m] when not sampled per episode (live).", -0.05, 0.05),
+    Param("sample_dx_desired", False, "Sample dx_d per episode from the task's dx_desired_range."),
+    Param("seed", 0, "Seed of the action sampling and context sampling.", 0, 2**31 - 1, read_only=True),
+    Param("reset_seed", -1, "Seed passed to each hand reset is reset_seed + episode id (-1: none).", -1, 2**31 - 1),
+    Param("auto_reset_safety", True, "After an episode reset, ask the safety monitor to clear its stop."),
+    Param("require_policy_dims", [3, 2], "Expected (state dim, action dim) of a received policy.", length=2,
+          read_only=True),
+    Param("reset_retry", 0.2, "Retry period of a failed or unanswered reset [s].", 0.01, 10.0),
+)
+
+
+class PolicyExecutor(Node):
+    def __init__(self):
+        super().__init__("policy_executor")
+        p = self.params = common.declare_params(self, PARAMS)
+        common.live_params(self, PARAMS, p, self._on_param)
+        try:
+            self.task_cfg = load_config(p["task_config"] or None)
+        except (ValueError, OSError) as exc:
+            raise common.ParameterError(f"task_config: {exc}") from None
+        self.runner = EpisodeRunner(self.task_cfg, p["episode_steps"], p["explore"], p["seed"], p["dx_desired"],
+                                    p["sample_dx_desired"])
+        self.episode_id = 0
+        self.episodes_done = 0
+        self.safety = None
+        self.tactile = {}  # seq -> msg, waiting for the fingertips of the same seq
+        self.tips = {}
+        self.last_seq = -1
+        self.min_seq = 0  # frames before the last reset are ignored
+        self.resetting = False
+        self.reset_started = 0.0
+        self.rejected = 0
+
+        self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+        self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
+        self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
+        self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
+        self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
+        self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, common.QOS_STREAM)
+        self.cli_reset = self.create_client(ResetEpisode, common.SRV_HAND_RESET)
+        self.cli_safety = self.create_client(Trigger, common.SRV_SAFETY_RESET)
+        self.create_timer(p["reset_retry"], self._on_timer)
+        self.get_logger().info("policy executor up; waiting for a policy and the hand")
+
+    # -- parameters ----------------------------------------------------------------------------
+    def _on_param(self, name, value):
+        if name == "dx_desired":
+            self.runner.fixed_dx_desired = value
+            if not self.runner.sample_ctx:
+                self.runner.dx_desired = value  # takes effect on the next step
+        elif name == "sample_dx_desired":
+            self.runner.sample_ctx = value
+        elif name == "explore":
+            self.runner.explore = value
+        elif name == "episode_steps":
+            self.runner.episode_steps = value
+
+    # -- policy --------------------------------------------------------------------------------
+    def _on_policy(self, msg):
+        try:
+            d = msg_to_policy_dict(msg)
+            policy = GaussianPolicy.from_dict(d)
+            ds, da = self.params["require_policy_dims"]
+            if policy.features.dim != ds or policy.action_dim != da:
+                raise ValueError(f"policy has state dim {policy.features.dim} and action dim "
+                                 f"{policy.action_dim}, the task needs {ds} and {da}")
+        except Exception as exc:  # any malformed policy: keep the old one
+            self.rejected += 1
+            self.get_logger().error(f"rejected policy '{msg.policy_id}' (iteration {msg.iteration}): {exc}; "
+                                    f"keeping '{getattr(self.runner.policy, 'policy_id', None)}'")
+            return
+        first = self.runner.policy is None
+        self.runner.set_policy(policy)
+        self.get_logger().info(f"policy '{policy.policy_id}' (iteration {policy.iteration}, "
+                               f"tr(Sigma)={policy.trace_sigma():.3g}) in force")
+        if first:
+            self._begin_reset()
+
+    def _on_safety(self, msg):
+        self.safety = msg
+        if self.resetting and self._reset_seq_done and not self._safety_pending:
+            self._clear_safety()
+
+    # -- frames --------------------------------------------------------------------------------
+    def _on_tactile(self, msg):
+        self.tactile[msg.seq] = msg
+        self._try_frame(msg.seq)
+
+    def _on_tips(self, msg):
+        self.tips[msg.seq] = msg
+        self._try_frame(msg.seq)
+
+    def _try_frame(self, seq):
+        if seq not in self.tactile or seq not in self.tips:
+            if len(self.tactile) > 32 or len(self.tips) > 32:
+                self._prune(seq - 16)
+            return
+        if seq <= self.last_seq or seq < self.min_seq:
+            self._prune(seq)  # old or re-sent frame
+            return
+        if self.resetting or not self.runner.active:
+            self._prune(seq - 1)  # keep the newest complete frame: it may become step 0
+            return
+        tac, tips = self.tactile.pop(seq), self.tips.pop(seq)
+        self._prune(seq)
+        self.last_seq = seq
+        try:
+            obs = self._observation(seq, tac, tips)
+        except ValueError as exc:
+            self.get_logger().error(f"frame {seq} unusable, ending the episode: {exc}")
+            for s in self.runner.abort(f"bad sensor frame: {exc}"):
+                self._publish_sample(s)
+            self._episode_over()
+            return
+        res = self.runner.on_frame(obs)
+        if res.action is not None:
+            cmd = FingertipCommand(seq=seq, episode_id=self.runner.episode_id, step=self.runner.step - 1,
+                                   mode=FingertipCommand.MODE_RELATIVE)
+            cmd.header.stamp = tac.header.stamp
+            cmd.delta = res.action.astype(float)
+            self.pub_cmd.publish(cmd)
+        for s in res.samples:
+            self._publish_sample(s, tac.header.stamp)
+        if res.episode_over:
+            self._episode_over()
+
+    def _prune(self, seq):
+        for d in (self.tactile, self.tips):
+            for k in [k for k in d if k <= seq]:
+                del d[k]
+
+    def _observation(self, seq, tac, tips):
+        if len(tac.fingers) != 4 or len(tips.positions) != 4:
+            raise ValueError(f"expected 4 fingers, got {len(tac.fingers)} tactile and {len(tips.positions)} positions")
+        pdc = np.array([f.pdc for f in tac.fingers], float)
+        xyz = np.array([[q.x, q.y, q.z] for q in tips.positions], float)
+        if not (np.all(np.isfinite(xyz)) and np.isfinite(tips.dx)):
+            raise ValueError("non-finite fingertip position")
+        if np.any(pdc > 4095):
+            raise ValueError(f"pdc {pdc.max():.0f} outside the 12-bit range")
+        st = self.safety
+        stopped = bool(st is not None and st.stopped)
+        return Observation(seq, pdc, xyz, float(tips.dx), stopped, st.reason_text if stopped else "")
+
+    def _publish_sample(self, s, stamp=None):
+        m = TaskState(seq=s.seq, episode_id=s.episode_id, step=s.step, dx_desired=s.dx_desired, reward=s.reward,
+                      terminal=s.terminal, truncated=s.truncated, reason=s.reason, reason_text=s.reason_text,
+                      policy_id=s.policy_id)
+        if stamp is not None:
+            m.header.stamp = stamp
+        m.state_raw = np.asarray(s.state_raw, float)
+        m.state = np.asarray(s.state, float)
+        m.action = np.asarray(s.action, float)
+        self.pub_state.publish(m)
+
+    # -- episodes ------------------------------------------------------------------------------
+    def _episode_over(self):
+        self.episodes_done += 1
+        n = self.params["episodes"]
+        if n and self.episodes_done >= n:
+            self.get_logger().info(f"{self.episodes_done} episodes done; stopping")
+            self.shutdown_requested = True
+            return
+        self._begin_reset()
+
+    def _begin_reset(self):
+        if self.resetting:
+            return
+        self.resetting = True
+        self.episode_id += 1
+        self.reset_started = time.monotonic()
+        self._send_reset()
+
+    def _send_reset(self):
+        if not self.cli_reset.service_is_ready():
+            return  # the timer retries
+        seed = self.params["reset_seed"]
+        req = ResetEpisode.Request(episode_id=self.episode_id, object_width=0.0,
+                                   seed=(seed + self.episode_id) if seed >= 0 else -1)
+        self._reset_pending = True
+        self.cli_reset.call_async(req).add_done_callback(self._on_reset_done)
+
+    _reset_pending = False
+    _safety_pending = False
+
+    def _on_reset_done(self, fut):
+        self._reset_pending = False
+        try:
+            res = fut.result()
+        except Exception as exc:
+            self.get_logger().warning(f"hand reset failed: {exc}; retrying")
+            return
+        if not res.success:
+            self.get_logger().warning(f"hand reset refused: {res.message}; retrying")
+            return
+        self.min_seq = res.seq
+        self._reset_seq_done = True
+        self._clear_safety()
+
+    _reset_seq_done = False
+
+    def _clear_safety(self):
+        st = self.safety
+        if st is not None and st.stopped and st.judged_seq < self.min_seq:
+            return  # wait until the monitor has judged the fresh frame (timer retries)
+        if st is not None and st.stopped:
+            if not self.params["auto_reset_safety"] or not self.cli_safety.service_is_ready():
+                return
+            self._safety_pending = True
+            self.cli_safety.call_async(Trigger.Request()).add_done_callback(self._on_safety_done)
+            return
+        self._start()
+
+    def _on_safety_done(self, fut):
+        self._safety_pending = False
+        try:
+            res = fut.result()
+        except Exception as exc:
+            self.get_logger().warning(f"safety reset failed: {exc}")
+            return
+        if res.success:
+            self._start()
+        else:
+            self.get_logger().warning(f"safety reset refused: {res.message}", throttle_duration_sec=2.0)
+
+    def _start(self):
+        if not self.resetting:
+            return
+        self.resetting = False
+        self._reset_seq_done = False
+        self.runner.start_episode(self.episode_id)
+        # the newest frame (the reset's) is step 0: it may already be here
+        self.last_seq = self.min_seq - 1
+        for seq in sorted(set(self.tactile) & set(self.tips)):
+            self._try_frame(seq)
+
+    def _on_timer(self):
+        if not self.resetting or self._reset_pending or self._safety_pending:
+            return
+        if not self._reset_seq_done:
+            self._send_reset()
+        else:
+            self._clear_safety()
 
 
 def main(args=None):
-    return not_implemented("policy_executor")
+    return common.run_node(PolicyExecutor, args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,15 @@
+# learner: LSTD + AC-REPS policy iteration on the collector's episodes.
+learner:
+  ros__parameters:
+    learning_config: ""          # learning.yaml ("" = the package's config/learning.yaml)
+    section: stabilisation       # thesis ch. 4 settings: 5x5x3 x 3x3 grid, b = 3, gamma 0.7, eps 0.1
+    samples_per_iteration: 0     # 0 = the section's 2000
+    max_iterations: 0            # 0 = the section's cap
+    seed: 0
+    checkpoint: bags/learner_checkpoint.npz
+    resume: true
+    run_id: run
+    offline_bags: [""]
+    stop_when_converged: true
+    policy_out: bags/policy.json
+    progress_csv: bags/progress.csv

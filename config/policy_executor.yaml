@@ -1,0 +1,14 @@
+# policy_executor: runs the Gaussian policy, computes task states and rewards, runs episodes.
+policy_executor:
+  ros__parameters:
+    task_config: ""              # sim.yaml whose task/biotac sections define the task ("" = defaults)
+    episode_steps: 100           # thesis ch. 4: 100 steps per episode
+    episodes: 0                  # 0 = until shut down
+    explore: true                # sample actions (training) or take the mean
+    dx_desired: 0.0              # [m] context dx_d (thesis §4.5 trains with a fixed 0)
+    sample_dx_desired: false
+    seed: 0
+    reset_seed: 0                # hand reset i gets seed reset_seed + i (-1 = free running)
+    auto_reset_safety: true      # clear a latched e-stop after the episode reset (when it has cleared)
+    require_policy_dims: [3, 2]
+    reset_retry: 0.2             # [s]

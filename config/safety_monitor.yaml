@@ -1,0 +1,18 @@
+# safety_monitor: latched emergency stop for the Allegro + BioTac hand.
+# The numbers match the task's terminations in config/sim.yaml (test_config.py checks it):
+# pdc baseline 2000 + emergency pressure 280 counts; the task's workspace box.
+safety_monitor:
+  ros__parameters:
+    pdc_emergency: 2280.0            # raw pdc counts on any finger in pressure_fingers
+    pressure_fingers: [index, middle, ring, thumb]
+    workspace_lower: [0.03, -0.03, -0.06]   # palm frame [m]
+    workspace_upper: [0.17, 0.09, 0.13]
+    workspace_fingers: [index, middle, thumb]
+    action_lower: [-0.1, -0.1]       # normalised action units
+    action_upper: [0.1, 0.1]
+    stale_timeout: 0.5               # [s] wall clock without a tactile frame
+    check_joint_limits: true
+    joint_margin: 0.05               # [rad]
+    require_fingertips: true
+    heartbeat_rate: 20.0             # [Hz]
+    expected_fingers: 4

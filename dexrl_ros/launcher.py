@@ -1,0 +1,239 @@
+"""``dexrl launch GRAPH.yaml``: start the node graph as subprocesses.
+
+There is no ``launch`` package on PyPI, so this starts the same nodes as
+``launch/stabilize.launch.py`` does on a full ROS 2 install: each node executable with
+``--ros-args --params-file <file>`` (plus a namespace and extra ROS arguments), its output
+prefixed with its name. It shuts all nodes down cleanly (SIGINT, then SIGTERM, then SIGKILL) on
+Ctrl-C, when the node named by ``until`` exits with code 0 (the learner, once converged), or when
+any node dies unexpectedly -- then it exits non-zero, naming the node and its exit code.
+
+Graph file format (see config/graph.yaml)::
+
+    graph:
+      namespace: ""                   # optional, e.g. /hand1
+      until: learner                  # optional: the graph ends when this node exits with 0
+      nodes:
+        - executable: hand_driver     # console script of dexrl_ros
+          name: hand_driver           # optional, default = executable (the prefix of its output)
+          params_file: config/hand_driver.yaml   # relative to the graph file's folder's parent
+          ros_args: ["-p", "backend:=mujoco"]     # optional extra ROS arguments
+          may_exit: false             # optional: exiting with 0 is not a failure
+
+Parameter files are resolved relative to the current directory first, then to the package's
+share folder. A malformed graph file is rejected with a message naming the problem.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+NODE_EXECUTABLES = ("hand_driver", "safety_monitor", "policy_executor", "sample_collector", "learner", "bag_replay")
+
+
+class GraphError(ValueError):
+    """The graph file is malformed."""
+
+
+@dataclass
+class NodeSpec:
+    executable: str
+    name: str
+    params_file: Path | None
+    ros_args: list = field(default_factory=list)
+    may_exit: bool = False
+
+    def command(self, namespace="", overrides=()):
+        exe = shutil.which(self.executable) or self.executable
+        here = Path(sys.executable).parent / self.executable
+        if here.exists():
+            exe = str(here)
+        cmd = [exe, "--ros-args"]
+        if self.params_file is not None:
+            cmd += ["--params-file", str(self.params_file)]
+        if namespace:
+            cmd += ["-r", f"__ns:={namespace}"]
+        return cmd + list(self.ros_args) + list(overrides)
+
+
+@dataclass
+class Graph:
+    nodes: list
+    namespace: str = ""
+    until: str | None = None
+
+
+def _resolve(path: str, graph_file: Path) -> Path:
+    p = Path(path)
+    candidates = [p] if p.is_absolute() else [Path.cwd() / p, graph_file.parent.parent / p, graph_file.parent / p]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    raise GraphError(f"{graph_file}: params_file '{path}' not found (looked in {', '.join(map(str, candidates))})")
+
+
+def load_graph(path) -> Graph:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise GraphError(f"cannot read graph file {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise GraphError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("graph"), dict):
+        raise GraphError(f"{path}: expected a top-level 'graph:' mapping")
+    g = data["graph"]
+    unknown = set(g) - {"namespace", "until", "nodes"}
+    if unknown:
+        raise GraphError(f"{path}: unknown key(s) under graph: {', '.join(sorted(unknown))}")
+    nodes_in = g.get("nodes")
+    if not isinstance(nodes_in, list) or not nodes_in:
+        raise GraphError(f"{path}: graph.nodes must be a non-empty list")
+    nodes = []
+    for i, n in enumerate(nodes_in):
+        where = f"{path}: graph.nodes[{i}]"
+        if not isinstance(n, dict):
+            raise GraphError(f"{where}: expected a mapping")
+        unknown = set(n) - {"executable", "name", "params_file", "ros_args", "may_exit"}
+        if unknown:
+            raise GraphError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+        exe = n.get("executable")
+        if exe not in NODE_EXECUTABLES:
+            raise GraphError(f"{where}: executable {exe!r} is not one of {', '.join(NODE_EXECUTABLES)}")
+        ros_args = n.get("ros_args", [])
+        if not isinstance(ros_args, list) or not all(isinstance(a, str) for a in ros_args):
+            raise GraphError(f"{where}: ros_args must be a list of strings")
+        pf = n.get("params_file")
+        nodes.append(NodeSpec(exe, str(n.get("name", exe)), _resolve(pf, path) if pf else None, ros_args,
+                              bool(n.get("may_exit", False))))
+    names = [n.name for n in nodes]
+    if len(set(names)) != len(names):
+        raise GraphError(f"{path}: node names must be unique, got {names}")
+    until = g.get("until")
+    if until is not None and until not in names:
+        raise GraphError(f"{path}: graph.until names {until!r}, which is not a node of the graph")
+    ns = g.get("namespace", "") or ""
+    if ns and not ns.startswith("/"):
+        raise GraphError(f"{path}: graph.namespace must start with '/', got {ns!r}")
+    return Graph(nodes, ns, until)
+
+
+class Launcher:
+    """Runs a Graph; ``run()`` returns the exit code."""
+
+    def __init__(self, graph: Graph, overrides: dict | None = None, out=sys.stdout, env=None):
+        self.graph = graph
+        self.overrides = overrides or {}
+        self.out = out
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        self.env["PYTHONUNBUFFERED"] = "1"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.width = max(len(n.name) for n in graph.nodes)
+
+    def _pump(self, name, stream):
+        for line in iter(stream.readline, ""):
+            with self._lock:
+                self.out.write(f"[{name.ljust(self.width)}] {line}")
+                self.out.flush()
+        stream.close()
+
+    def start(self):
+        for spec in self.graph.nodes:
+            cmd = spec.command(self.graph.namespace, self.overrides.get(spec.name, ()))
+            p = subprocess.Popen(cmd, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                 start_new_session=True)
+            self.procs[spec.name] = p
+            threading.Thread(target=self._pump, args=(spec.name, p.stdout), daemon=True).start()
+
+    def shutdown(self, grace=5.0):
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 1.0)):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            if not alive:
+                return
+            for p in alive:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+                time.sleep(0.05)
+
+    def _say(self, text):
+        with self._lock:
+            self.out.write(f"[{'launch'.ljust(self.width)}] {text}\n")
+            self.out.flush()
+
+    def run(self) -> int:
+        self.start()
+        specs = {s.name: s for s in self.graph.nodes}
+        code = 0
+        try:
+            while not self._stop.is_set():
+                for name, p in self.procs.items():
+                    rc = p.poll()
+                    if rc is None:
+                        continue
+                    if name == self.graph.until and rc == 0:
+                        self._say(f"{name} finished; shutting the graph down")
+                        self._stop.set()
+                        break
+                    if rc == 0 and specs[name].may_exit:
+                        continue
+                    self._say(f"node {name} died unexpectedly (exit code {rc}); shutting the graph down")
+                    code = 1
+                    self._stop.set()
+                    break
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            self._say("interrupted; shutting the graph down")
+            code = 130
+        finally:
+            self.shutdown()
+        time.sleep(0.2)  # let the output threads drain
+        return code
+
+
+def register(subparsers):
+    p = subparsers.add_parser("launch", help="start the node graph described by a graph file")
+    p.add_argument("graph", help="graph file, e.g. config/graph.yaml")
+    p.add_argument("--set", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                   help="override one parameter of one node, e.g. --set hand_driver:backend:=kinematic")
+    p.set_defaults(func=_cmd_launch)
+
+
+def parse_overrides(items):
+    out = {}
+    for item in items:
+        node, sep, rest = item.partition(":")
+        if not sep or ":=" not in rest:
+            raise GraphError(f"--set {item!r}: expected NODE:NAME:=VALUE")
+        out.setdefault(node, []).extend(["-p", rest])
+    return out
+
+
+def _cmd_launch(args):
+    try:
+        graph = load_graph(args.graph)
+        overrides = parse_overrides(args.set)
+        unknown = set(overrides) - {n.name for n in graph.nodes}
+        if unknown:
+            raise GraphError(f"--set names node(s) not in the graph: {', '.join(sorted(unknown))}")
+    except GraphError as exc:
+        print(f"dexrl launch: {exc}", file=sys.stderr)
+        return 2
+    launcher = Launcher(graph, overrides)
+    signal.signal(signal.SIGTERM, lambda *_: launcher._stop.set())
+    return launcher.run()

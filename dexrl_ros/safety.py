@@ -1,0 +1,278 @@
+"""The safety monitor's judgement, as plain Python (no ROS): the node in
+``dexrl_ros.nodes.safety_monitor`` feeds it arrays and publishes its verdicts.
+
+A :class:`SafetyJudge` looks at every sensor frame (BioTac channels of each finger, fingertip
+positions, joint positions) and every command, and trips a **latched** stop on the first of:
+
+- over-pressure: a finger's pdc above ``pdc_emergency`` (raw counts),
+- workspace: a fingertip outside the box ``workspace_lower`` .. ``workspace_upper`` (palm frame, m),
+- non-finite: NaN or inf in a position or joint value, or in a command,
+- out-of-range: a BioTac channel above the 12-bit range, a wrong array length, a joint outside
+  its range widened by ``joint_margin``,
+- stale: no sensor frame for ``stale_timeout`` seconds (checked by :meth:`check_stale`),
+- command bounds: a command component outside the action bounds.
+
+The stop stays latched until :meth:`reset` is called *and* the newest frame passes every check
+(and is fresh). Every verdict says which signal tripped, its value and the threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# reason codes (the same numbers as dexrl_msgs/SafetyStatus REASON_*)
+NONE, OVER_PRESSURE, WORKSPACE, NON_FINITE, OUT_OF_RANGE, STALE, COMMAND_BOUNDS, MANUAL, MONITOR_LOST = range(9)
+REASON_NAMES = {
+    NONE: "ok",
+    OVER_PRESSURE: "over-pressure",
+    WORKSPACE: "workspace",
+    NON_FINITE: "non-finite value",
+    OUT_OF_RANGE: "out-of-range value",
+    STALE: "stale sensor data",
+    COMMAND_BOUNDS: "command outside the action bounds",
+    MANUAL: "manual stop",
+    MONITOR_LOST: "safety monitor lost",
+}
+
+ADC_MAX = 4095
+PAC_LEN = 22
+ELECTRODES_LEN = 19
+
+
+@dataclass
+class Verdict:
+    """Outcome of one check: reason NONE means the checked data is fine."""
+
+    reason: int = NONE
+    signal: str = ""
+    value: float = 0.0
+    threshold: float = 0.0
+    text: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.reason == NONE
+
+
+OK = Verdict()
+
+
+@dataclass
+class Frame:
+    """One sensor frame, or part of one, as arrays. ``pdc`` etc. are per finger (F,), ``pac``
+    (F, 22), ``electrodes`` (F, 19), ``tips`` (F, 3) in metres, ``joints`` (16,) in rad. The
+    parts arrive on different topics: any of tactile (``pdc`` ...), ``tips``, ``joints`` may be
+    None and is then not checked."""
+
+    seq: int
+    finger_names: list | None = None
+    pdc: np.ndarray | None = None
+    tdc: np.ndarray | None = None
+    tac: np.ndarray | None = None
+    pac: np.ndarray | None = None
+    electrodes: np.ndarray | None = None
+    tips: np.ndarray | None = None
+    tip_names: list | None = None
+    joints: np.ndarray | None = None
+
+
+@dataclass
+class SafetyLimits:
+    pdc_emergency: float = 2280.0
+    workspace_lower: tuple = (0.03, -0.03, -0.06)
+    workspace_upper: tuple = (0.17, 0.09, 0.13)
+    workspace_fingers: tuple = ("index", "middle", "thumb")
+    pressure_fingers: tuple = ("index", "middle", "ring", "thumb")
+    action_lower: tuple = (-0.1, -0.1)
+    action_upper: tuple = (0.1, 0.1)
+    action_tolerance: float = 1e-9
+    stale_timeout: float = 0.5
+    joint_lower: tuple | None = None
+    joint_upper: tuple | None = None
+    joint_margin: float = 0.05
+    expected_fingers: int = 4
+
+    def __post_init__(self):
+        lo, hi = np.asarray(self.workspace_lower, float), np.asarray(self.workspace_upper, float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
+            raise ValueError(f"workspace_lower {self.workspace_lower} must be below workspace_upper {self.workspace_upper} (3 values each)")
+        alo, ahi = np.asarray(self.action_lower, float), np.asarray(self.action_upper, float)
+        if alo.shape != ahi.shape or not np.all(alo < ahi):
+            raise ValueError(f"action_lower {self.action_lower} must be below action_upper {self.action_upper}")
+        if not (0 < self.pdc_emergency <= ADC_MAX):
+            raise ValueError(f"pdc_emergency {self.pdc_emergency} must be in (0, {ADC_MAX}]")
+        if self.stale_timeout <= 0:
+            raise ValueError(f"stale_timeout {self.stale_timeout} must be positive")
+
+
+@dataclass
+class SafetyJudge:
+    limits: SafetyLimits
+    stopped: bool = False
+    trip: Verdict = field(default_factory=Verdict)
+    tripped_at: float = 0.0
+    judged_seq: int = -1
+    last_frame_time: float | None = None
+    #: the newest verdict per part ("tactile", "tips", "joints"); a reset needs all of them ok
+    part_verdicts: dict = field(default_factory=dict)
+    trips: int = 0
+
+    # -- checks (pure) -------------------------------------------------------------------------
+    def check_frame(self, f: Frame) -> Verdict:
+        v = self._check_tactile(f) if f.pdc is not None else OK
+        if v.ok and f.tips is not None:
+            v = self._check_tips(f)
+        if v.ok and f.joints is not None:
+            v = self._check_joints(f)
+        return v
+
+    def _check_tactile(self, f: Frame) -> Verdict:
+        L = self.limits
+        n = len(f.finger_names)
+        if n != L.expected_fingers:
+            return Verdict(OUT_OF_RANGE, "tactile.fingers", n, L.expected_fingers, f"expected {L.expected_fingers} fingers, got {n}")
+        for name, arr, shape in (("pdc", f.pdc, (n,)), ("tdc", f.tdc, (n,)), ("tac", f.tac, (n,)),
+                                 ("pac", f.pac, (n, PAC_LEN)), ("electrodes", f.electrodes, (n, ELECTRODES_LEN))):
+            a = np.asarray(arr)
+            if a.shape != shape:
+                return Verdict(OUT_OF_RANGE, f"tactile.{name}", float(a.size), float(np.prod(shape)),
+                               f"tactile {name} has shape {a.shape}, expected {shape}")
+            if not np.all(np.isfinite(a)):
+                i = int(np.argwhere(~np.isfinite(a))[0][0])
+                return Verdict(NON_FINITE, f"{f.finger_names[i]}.{name}", float("nan"), 0.0, f"{name} of {f.finger_names[i]} is not finite")
+            if a.size and (a.max() > ADC_MAX or a.min() < 0):
+                bad = np.argwhere((a > ADC_MAX) | (a < 0))[0]
+                v = float(a[tuple(bad)])
+                return Verdict(OUT_OF_RANGE, f"{f.finger_names[int(bad[0])]}.{name}", v, ADC_MAX,
+                               f"{name} of {f.finger_names[int(bad[0])]} is {v:g}, outside 0..{ADC_MAX}")
+        pdc = np.asarray(f.pdc, float)
+        for i, name in enumerate(f.finger_names):
+            if name in L.pressure_fingers and pdc[i] > L.pdc_emergency:
+                return Verdict(OVER_PRESSURE, f"{name}.pdc", float(pdc[i]), L.pdc_emergency,
+                               f"{name} pdc {pdc[i]:.0f} above the emergency threshold {L.pdc_emergency:.0f}")
+        return OK
+
+    def _check_tips(self, f: Frame) -> Verdict:
+        L = self.limits
+        tips = np.asarray(f.tips, float)
+        names = f.tip_names if f.tip_names is not None else f.finger_names
+        if tips.ndim != 2 or tips.shape[1] != 3 or tips.shape[0] != len(names):
+            return Verdict(OUT_OF_RANGE, "fingertips.positions", float(tips.size), 3.0 * len(names),
+                           f"fingertip positions have shape {tips.shape}, expected ({len(names)}, 3)")
+        if not np.all(np.isfinite(tips)):
+            i = int(np.argwhere(~np.isfinite(tips))[0][0])
+            return Verdict(NON_FINITE, f"{names[i]}.position", float("nan"), 0.0, f"fingertip position of {names[i]} is not finite")
+        lo, hi = np.asarray(L.workspace_lower), np.asarray(L.workspace_upper)
+        for i, name in enumerate(names):
+            if name not in L.workspace_fingers:
+                continue
+            for k, axis in enumerate("xyz"):
+                v = tips[i, k]
+                if v < lo[k] or v > hi[k]:
+                    thr = lo[k] if v < lo[k] else hi[k]
+                    return Verdict(WORKSPACE, f"{name}.position.{axis}", float(v), float(thr),
+                                   f"{name} fingertip {axis} = {v:.4f} m outside [{lo[k]:.4f}, {hi[k]:.4f}]")
+        return OK
+
+    def _check_joints(self, f: Frame) -> Verdict:
+        L = self.limits
+        q = np.asarray(f.joints, float)
+        if q.shape != (16,):
+            return Verdict(OUT_OF_RANGE, "joint_states.position", float(q.size), 16.0, f"{q.size} joint positions, expected 16")
+        if not np.all(np.isfinite(q)):
+            i = int(np.argwhere(~np.isfinite(q))[0][0])
+            return Verdict(NON_FINITE, f"joint_{i}.position", float("nan"), 0.0, f"joint {i} position is not finite")
+        if L.joint_lower is not None and L.joint_upper is not None:
+            lo = np.asarray(L.joint_lower) - L.joint_margin
+            hi = np.asarray(L.joint_upper) + L.joint_margin
+            bad = np.flatnonzero((q < lo) | (q > hi))
+            if bad.size:
+                i = int(bad[0])
+                return Verdict(OUT_OF_RANGE, f"joint_{i}.position", float(q[i]), float(lo[i] if q[i] < lo[i] else hi[i]),
+                               f"joint {i} at {q[i]:.3f} rad outside its range")
+        return OK
+
+    def check_command(self, delta) -> Verdict:
+        L = self.limits
+        d = np.asarray(delta, float)
+        lo, hi = np.asarray(L.action_lower, float), np.asarray(L.action_upper, float)
+        if d.shape != lo.shape:
+            return Verdict(COMMAND_BOUNDS, "command.delta", float(d.size), float(lo.size), f"command has {d.size} components, expected {lo.size}")
+        if not np.all(np.isfinite(d)):
+            return Verdict(NON_FINITE, "command.delta", float("nan"), 0.0, "command is not finite")
+        for k in range(d.size):
+            if d[k] < lo[k] - L.action_tolerance or d[k] > hi[k] + L.action_tolerance:
+                thr = lo[k] if d[k] < lo[k] else hi[k]
+                return Verdict(COMMAND_BOUNDS, f"command.delta[{k}]", float(d[k]), float(thr),
+                               f"command component {k} = {d[k]:g} outside [{lo[k]:g}, {hi[k]:g}]")
+        return OK
+
+    # -- state machine -------------------------------------------------------------------------
+    def _latch(self, v: Verdict, now: float):
+        if not self.stopped:
+            self.stopped = True
+            self.trip = v
+            self.tripped_at = now
+            self.trips += 1
+
+    def on_frame(self, f: Frame, now: float) -> Verdict:
+        """Judge a frame received at wall time ``now``; latch a stop on any problem."""
+        v = self.check_frame(f)
+        for part, present in (("tactile", f.pdc is not None), ("tips", f.tips is not None), ("joints", f.joints is not None)):
+            if present:
+                self.part_verdicts[part] = v if not v.ok else OK
+        if f.pdc is not None:  # the watchdog follows the tactile stream
+            self.last_frame_time = now
+        self.judged_seq = max(self.judged_seq, int(f.seq))
+        if not v.ok:
+            self._latch(v, now)
+        return v
+
+    def on_command(self, delta, now: float) -> Verdict:
+        v = self.check_command(delta)
+        if not v.ok:
+            self._latch(v, now)
+        return v
+
+    def on_invalid(self, part: str, v: Verdict, now: float):
+        """A message of ``part`` that could not even be turned into a frame."""
+        self.part_verdicts[part] = v
+        self._latch(v, now)
+
+    @property
+    def condition(self) -> Verdict:
+        """The first failing newest verdict over all parts (OK when all are fine)."""
+        return next((v for v in self.part_verdicts.values() if not v.ok), OK)
+
+    def check_stale(self, now: float) -> Verdict:
+        age = math.inf if self.last_frame_time is None else now - self.last_frame_time
+        if age > self.limits.stale_timeout:
+            v = Verdict(STALE, "tactile.age", age if math.isfinite(age) else -1.0, self.limits.stale_timeout,
+                        "no sensor data yet" if not math.isfinite(age) else f"no sensor frame for {age:.3f} s")
+            if self.last_frame_time is not None:
+                self._latch(v, now)
+            return v
+        return OK
+
+    def manual_stop(self, now: float, text: str = "stop requested"):
+        self._latch(Verdict(MANUAL, "manual", 0.0, 0.0, text), now)
+
+    def reset(self, now: float) -> tuple[bool, str]:
+        """Clear a latched stop if the condition has cleared: the newest frame passed every
+        check and is fresh. Returns (success, message)."""
+        if not self.stopped:
+            return True, "not stopped"
+        if self.last_frame_time is None:
+            return False, "no sensor frame received yet"
+        stale = self.check_stale(now)
+        if not stale.ok:
+            return False, f"refused: {stale.text}"
+        if not self.condition.ok:
+            return False, f"refused: the condition still holds: {self.condition.text}"
+        self.stopped = False
+        self.trip = Verdict()
+        self.tripped_at = 0.0
+        return True, "reset"
