@@ -56,6 +56,8 @@ def _policy_iteration(args):
         over["max_iterations"] = args.iterations
     if args.epsilon_greedy is not None:
         over["epsilon_greedy"] = args.epsilon_greedy
+    if args.reps_data is not None:
+        over["reps_data"] = args.reps_data
     _, summary = policy_iteration.run(cfg, args.seed, reps, args.out, over, progress=not args.no_progress)
     for method, c in summary.items():
         print(f"{method:<15} eval reward: initial {c['eval_reward'][0]:.4f} -> final {c['eval_reward'][-1]:.4f} "
@@ -75,5 +77,7 @@ def register(subparsers):
     _common(b, None)
     b.add_argument("--iterations", type=int, default=None, help="iteration cap (override config)")
     b.add_argument("--epsilon-greedy", type=float, default=None, help="exploration probability of epsilon-greedy")
+    b.add_argument("--reps-data", choices=("latest", "window"), default=None,
+                   help="AC-REPS on the latest batch (default) or on a window of all recent samples")
     b.set_defaults(func=_policy_iteration)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

@@ -82,6 +82,7 @@ LEARNER_SCHEMA = {
     "max_iterations": (POSINT, 30),
     "sigma_trace_tol": (NONNEG, 1e-6),
     "reps_max_samples": (POSINT, 20000),
+    "reps_data": (_choice("latest", "window"), "latest"),
     "ridge": (NONNEG, 1e-6),
     "min_variance": (NONNEG, 1e-12),
     "greedy_grid_points": (_num(int, 2), 21),

@@ -13,7 +13,8 @@ memory O(D^2)). AC-REPS uses the samples added since the last iterate() -- the b
 the current policy, i.e. the sampling distribution q of eq 2.19 -- bounded to the most recent
 ``reps_max_samples`` rows. Reusing older batches would make q a mixture of old policies and keep
 the weighted covariance (eq 2.21) from shrinking, so tr(Sigma) could not serve as the termination
-criterion of Fig 3.1.
+criterion of Fig 3.1. ``reps_data: window`` instead keeps the most recent ``reps_max_samples``
+samples across iterations (all data of the toy experiment), for comparison.
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ class PolicyIteration:
 
     @property
     def n_pending(self):
-        """Samples kept for the next AC-REPS step (added since the last iterate(), bounded)."""
+        """Samples kept for the next AC-REPS step (since the last iterate() or the window, bounded)."""
         return 0 if self._batch["r"] is None else int(self._batch["r"].size)
 
     def _check_samples(self, s, a, r, s_next, a_next, terminal):
@@ -125,7 +126,7 @@ class PolicyIteration:
         average_reward (of the samples added since the last iterate), lam, kl, eta, trace_sigma,
         time_s, converged.
         """
-        if self.n_pending == 0:
+        if self._reward_count == 0:
             raise ValueError("samples: no new samples since the last iterate(); call add_samples first")
         cfg = self.config
         t0 = time.perf_counter()
@@ -169,7 +170,8 @@ class PolicyIteration:
             "converged": self.converged,
         }
         self.history.append(report)
-        self._batch = {k: None for k in _SAMPLE_KEYS}
+        if cfg["reps_data"] == "latest":
+            self._batch = {k: None for k in _SAMPLE_KEYS}
         self._reward_sum, self._reward_count = 0.0, 0
         return report, policy
 
