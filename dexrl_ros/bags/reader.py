@@ -77,7 +77,7 @@ def _storage_files(folder: Path):
     return sorted(list(folder.glob("*.mcap")) + list(folder.glob("*.db3")))
 
 
-def find_bags(path, report: Report | None = None) -> list[Path]:
+def find_bags(path, report: Report | None = None, _top=True) -> list[Path]:
     """The bags under ``path``: a bag folder, a bare .mcap/.db3 file, or a folder (run folder,
     folder of runs) searched recursively. Partial folders are skipped and reported."""
     report = report if report is not None else Report()
@@ -104,8 +104,8 @@ def find_bags(path, report: Report | None = None) -> list[Path]:
             report.warn(sub, "episode still being written or left by a crash (.partial): ignored")
             report.skipped.append(sub)
         elif not sub.name.startswith("."):
-            bags.extend(find_bags(sub, report))
-    if not bags and not report.skipped:
+            bags.extend(find_bags(sub, report, _top=False))
+    if not bags and not report.skipped and _top:
         raise BagError(f"{path}: no bags found (no metadata.yaml, .mcap or .db3 in it or below)")
     return bags
 
@@ -264,6 +264,8 @@ class Bag:
                         messages.append((rec.log_time, rec.channel_id, rec.data))
             except Exception as exc:  # truncated / corrupt: keep what was complete
                 err = exc
+        if err is not None and not (schemas or channels or messages):
+            raise BagError(f"{f}: not a readable MCAP file ({type(err).__name__}: {err})")
         if err is None:
             self.report.warn(f, f"rosbags could not open it ({first_error}); read record by record")
         else:

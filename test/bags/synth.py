@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time
 from dexrl_msgs.msg import (BioTac, BioTacArray, FingertipCommand, FingertipState, PolicyParams,
                             SafetyStatus, TaskState)
 from geometry_msgs.msg import Point
-from rclpy.serialization import serialize_message
+from rclpy.serialization import serialize_message  # noqa: F401 (re-exported)
 from sensor_msgs.msg import JointState
 
 FINGERS = ["index", "middle", "ring", "thumb"]
@@ -162,4 +162,39 @@ def episode_messages(episode_id, steps, end="truncated", t0_ns=1_700_000_000_000
         out.append(("/task_state", t + 3000, serialize_message(task_state(episode_id, k, t, e, policy_id, seq))))
         if not (last and end is not None):
             out.append(("/command", t + 4000, serialize_message(command(episode_id, k, seq, t, a))))
+    return out
+
+
+def write_plain_mcap(path, messages, topics=None, chunk_size=4096, extra_schemas=None):
+    """A single .mcap holding ``messages`` [(topic, t_ns, cdr)] written with the mcap library
+    (small chunks, zstd) the way ``ros2 bag record`` writes one: ros2 profile, ros2msg schemas.
+    ``extra_schemas`` {topic: (type name, definition text)} adds channels with those schemas."""
+    from mcap.writer import CompressionType, Writer
+
+    from dexrl_ros.bags.types import msgdef
+
+    topics = dict(topics or TOPICS)
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="synth")
+        ids = {}
+        for topic, msgtype in topics.items():
+            text = msgdef(msgtype)[0]
+            sid = w.register_schema(name=msgtype, encoding="ros2msg", data=text.encode())
+            ids[topic] = w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
+        for topic, (name, text) in (extra_schemas or {}).items():
+            sid = w.register_schema(name=name, encoding="ros2msg", data=text.encode())
+            ids[topic] = w.register_channel(topic=topic, message_encoding="cdr", schema_id=sid)
+        for seq, (topic, t, data) in enumerate(messages):
+            w.add_message(ids[topic], log_time=t, data=data, publish_time=t, sequence=seq)
+        w.finish()
+    return path
+
+
+def run_messages(episodes, dt_between=1_000_000_000, **kw):
+    """Messages of several episodes [(id, steps, end)], one after the other."""
+    out = []
+    for k, (eid, steps, end) in enumerate(episodes):
+        out += episode_messages(eid, steps, end, t0_ns=1_700_000_000_000_000_000 + k * dt_between,
+                                with_latched=k == 0, **kw)
     return out

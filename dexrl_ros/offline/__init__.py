@@ -1,0 +1,1 @@
+"""Offline tools on recorded bags: ``dexrl bag info``, ``dexrl bag plot``, ``dexrl learn``."""
