@@ -1,0 +1,103 @@
+"""The bag_replay node: original timing at rate 1.0 (inter-message gaps within a stated
+tolerance), remapping, topic selection, byte-identical messages, exit when done."""
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from dexrl_msgs.msg import BioTacArray, TaskState
+
+from dexrl_ros.bags.writer import write_bag
+from dexrl_ros.nodes.common import QOS_STREAM
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+sys.path.insert(0, str(HERE))
+import synth  # noqa: E402
+
+pytestmark = pytest.mark.timeout(90)
+
+# stated tolerance for replay at rate 1.0 on this shared 2-core machine (inter-message gaps as
+# received by a subscriber in another process, vs. the recorded gaps)
+GAP_MEDIAN_MS = 2.0
+GAP_P95_MS = 6.0
+GAP_MAX_MS = 25.0
+
+
+def _bag(tmp_path):
+    gaps_ms = [5, 15, 30, 10, 1, 20]
+    t = 1_700_000_000_000_000_000
+    msgs = []
+    for i in range(90):
+        t += gaps_ms[i % len(gaps_ms)] * 1_000_000
+        if i % 3 == 2:
+            msgs.append(("/task_state", t, synth.serialize_message(synth.task_state(0, i, t))))
+        else:
+            msgs.append(("/tactile", t, synth.serialize_message(synth.tactile(i, t))))
+    msgs.append(("/joint_states", t + 1, synth.serialize_message(synth.joint_states(t))))  # not selected
+    path = write_bag(tmp_path / "timing", msgs, {"/tactile": synth.TOPICS["/tactile"],
+                                                 "/task_state": synth.TOPICS["/task_state"],
+                                                 "/joint_states": synth.TOPICS["/joint_states"]})
+    return path, msgs[:-1]
+
+
+def test_replay_keeps_timing(rclpy_context, ros_env, tmp_path):
+    path, msgs = _bag(tmp_path)
+    node = Node("replay_test_listener", context=rclpy_context)
+    got = []
+    for topic, cls in (("/replay/tactile", BioTacArray), ("/task_state", TaskState)):
+        node.create_subscription(cls, topic, lambda d, topic=topic: got.append((time.monotonic(), topic, d)),
+                                 QOS_STREAM, raw=True)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    proc = subprocess.Popen(
+        [str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "--params-file", str(ROOT / "config/bag_replay.yaml"),
+         "-p", f"bag:={path}", "-p", "rate:=1.0", "-p", "topics:=/tactile,/task_state",
+         "-p", "remap:=/tactile:=/replay/tactile", "-p", "wait_for_subscribers:=1"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 40
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.001)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        out = proc.communicate(timeout=10)[0]
+        executor.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, out
+    assert len(got) == len(msgs), out
+    assert [(("/tactile" if tp == "/replay/tactile" else tp), bytes(d)) for _, tp, d in got] == \
+        [(tp, d) for tp, _, d in msgs]
+    recv = np.array([t for t, _, _ in got])
+    orig = np.array([t for _, t, _ in msgs]) / 1e9
+    err_ms = np.abs(np.diff(recv) - np.diff(orig)) * 1e3
+    span_err_ms = abs((recv[-1] - recv[0]) - (orig[-1] - orig[0])) * 1e3
+    print(f"gap error median {np.median(err_ms):.2f} ms, p95 {np.percentile(err_ms, 95):.2f} ms, "
+          f"max {err_ms.max():.2f} ms; span error {span_err_ms:.2f} ms\n{out}")
+    assert np.median(err_ms) <= GAP_MEDIAN_MS
+    assert np.percentile(err_ms, 95) <= GAP_P95_MS
+    assert err_ms.max() <= GAP_MAX_MS
+    assert span_err_ms <= 20.0
+
+
+def test_replay_as_fast_as_possible_and_bad_bag(ros_env, tmp_path):
+    path, msgs = _bag(tmp_path)
+    t0 = time.monotonic()
+    proc = subprocess.run([str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "-p", f"bag:={path}", "-p", "rate:=0.0"],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert f"published {len(msgs) + 1} messages" in proc.stderr
+    assert time.monotonic() - t0 < 15
+    bad = subprocess.run([str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "-p", f"bag:={tmp_path}/missing"],
+                         env=ros_env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "missing: no such file or folder" in bad.stderr and "Traceback" not in bad.stderr
