@@ -153,7 +153,7 @@ def episode_messages(episode_id, steps, end="truncated", t0_ns=1_700_000_000_000
         last = k == steps - 1
         e = end if last else None
         s, a = state_of(episode_id, k)
-        pdc = 3900 if (e == "terminal") else 2000 + 10 * k
+        pdc = 2400 if (e == "terminal") else 2080 + k  # counts; baseline 2000, over-pressure above 2280
         out.append(("/tactile", t, serialize_message(tactile(seq, t, pdc))))
         out.append(("/fingertips", t + 1000, serialize_message(fingertips(seq, t, dx=s[0] * 0.01))))
         out.append(("/joint_states", t + 2000, serialize_message(joint_states(t))))
