@@ -154,6 +154,23 @@ class LearnerSession:
         return self
 
 
+def episode_key(bag_path) -> str:
+    """The identity of an episode bag: its resolved absolute path."""
+    return str(Path(bag_path).resolve())
+
+
+def bag_episodes(path, report=None):
+    """(key, transitions dict, Transitions) for every episode bag under ``path`` (a bag, a run
+    folder, ...), in bag order -- what the live learner feeds per announced bag, and offline
+    learning per found bag."""
+    from dexrl_ros.bags.reader import find_bags
+    from dexrl_ros.bags.transitions import transitions_from_bag
+
+    for bag in find_bags(path, report):
+        t = transitions_from_bag(bag, report=report)
+        yield episode_key(bag), dict(zip(TRANSITION_KEYS, t.arrays())), t
+
+
 def learner_settings(learning_yaml=None, section="stabilisation"):
     """(learner config dict, samples_per_iteration, steps_per_episode) of a config/learning.yaml
     section."""

@@ -246,8 +246,14 @@ class HandDriver(Node):
         return self.get_clock().now().to_msg()
 
     def _publish_frame(self, new=True):
-        if new:
-            self.seq += 1
+        """Publish a new frame of the current observation, or (new=False) re-send the last one
+        unchanged: a seq always names the same content."""
+        if not new and self._last_msgs is not None:
+            for pub, msg in zip((self.pub_js, self.pub_tips, self.pub_tac), self._last_msgs):
+                pub.publish(msg)
+            self.last_publish = time.monotonic()
+            return
+        self.seq += 1
         o = self.obs
         stamp = self._stamp()
         fid = self.params["frame_id"]
@@ -283,7 +289,10 @@ class HandDriver(Node):
             fingers.append(bt)
         arr.fingers = fingers
         self.pub_tac.publish(arr)
+        self._last_msgs = (js, tips, arr)
         self.last_publish = time.monotonic()
+
+    _last_msgs = None
 
     def close(self):
         if self._log:

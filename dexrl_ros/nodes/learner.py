@@ -88,30 +88,27 @@ class Learner(Node):
         if self.params["policy_out"]:
             _write_json_atomic(Path(self.params["policy_out"]), policy.to_dict())
 
-    def _learn_offline(self, path):
-        from dexrl_ros.bags import transitions as tr
+    def _learn(self, path, what):
+        from dexrl_ros.bags.reader import Report
 
-        result = tr.load_transitions(path)
-        for w in result.report.warnings:
+        report = Report()
+        try:
+            for key, trans, _ in training.bag_episodes(path, report):
+                self._add(key, trans)
+        except Exception as exc:  # unreadable bag: report it, keep learning from the others
+            self.get_logger().error(f"{what}: cannot read {path}: {exc}")
+        for w in report.warnings:
             self.get_logger().warning(w)
-        for key, trans in result.episodes:
-            self._add(key, trans)
+        if report.dropped:
+            self.get_logger().warning(f"{what}: dropped samples: {dict(report.dropped)}")
+
+    def _learn_offline(self, path):
+        self._learn(path, "offline bags")
 
     def _on_episode(self, msg):
-        from dexrl_ros.bags import transitions as tr
-
         if self.session.converged:
             return
-        key = msg.bag_path
-        try:
-            result = tr.load_transitions(key)
-        except Exception as exc:  # unreadable bag: report, keep learning from the others
-            self.get_logger().error(f"episode {msg.episode_id}: cannot read {key}: {exc}")
-            return
-        for w in result.report.warnings:
-            self.get_logger().warning(w)
-        for k, trans in result.episodes:
-            self._add(k, trans)
+        self._learn(msg.bag_path, f"episode {msg.episode_id}")
         self._check_done()
 
     def _add(self, key, trans):

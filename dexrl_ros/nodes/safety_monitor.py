@@ -169,7 +169,10 @@ class SafetyMonitor(Node):
     def _on_reset(self, request, response):
         ok, text = self.judge.reset(time.monotonic())
         response.success, response.message = ok, text
-        (self.get_logger().info if ok else self.get_logger().warning)(f"reset request: {text}")
+        if ok:
+            self.get_logger().info(f"reset request: {text}")
+        else:
+            self.get_logger().warning(f"reset request: {text}")
         self._publish()
         return response
 

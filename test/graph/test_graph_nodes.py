@@ -1,0 +1,223 @@
+"""Topic-level integration tests of the node graph: real node processes, each test in its own
+ROS_DOMAIN_ID, localhost only. The kinematic backend keeps them fast; the MuJoCo backend runs
+in test_graph_mujoco.py."""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from dexrl_msgs.msg import (BioTac, BioTacArray, FingertipCommand, FingertipState, PolicyParams, SafetyStatus,
+                            TaskState)
+from dexrl_msgs.srv import ResetEpisode
+from dexrl_ros.nodes import common
+from dexrl_ros.nodes.convert import policy_to_msg
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from graph_util import NodeProcess, Probe  # noqa: E402
+
+KIN = {"backend": "kinematic"}
+
+
+def set_param(probe, node, name, value):
+    v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    res = probe.call(SetParameters, f"/{node}/set_parameters", SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+    assert res.results[0].successful, res.results[0].reason
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in reversed(started):
+        p.stop()
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    pr = Probe(rclpy_context)
+    yield pr
+    pr.close()
+
+
+def start(procs, *args, **kw):
+    p = NodeProcess(*args, **kw)
+    procs.append(p)
+    return p
+
+
+def test_driver_publishes_at_configured_rate_in_realtime(procs, probe, ros_env, tmp_path):
+    js = probe.subscribe(JointState, common.TOPIC_JOINT_STATES, common.QOS_STREAM)
+    tac = probe.subscribe(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml",
+          dict(KIN, timing_mode="realtime", rate=100.0, require_monitor=False))
+    probe.wait_for(lambda: len(tac) > 20, 20, "tactile frames")
+    js.clear(), tac.clear()
+    probe.spin_for(2.0)
+    for box in (js, tac):
+        t = np.array([x[0] for x in box])
+        rate = (len(t) - 1) / (t[-1] - t[0])
+        assert 90.0 < rate < 110.0, f"{rate:.1f} Hz"
+    m = js[-1][1]
+    assert list(m.name) == [f"joint_{i}.0" for i in range(16)] and len(m.position) == 16
+    frame = tac[-1][1]
+    assert list(frame.finger_names) == ["index", "middle", "ring", "thumb"]
+    assert all(len(f.pac) == 22 and len(f.electrodes) == 19 for f in frame.fingers)
+    seqs = [x[1].seq for x in tac]
+    assert np.all(np.diff(seqs) == 1), "realtime frames are consecutive"
+
+
+class LockstepClient:
+    """The test plays the executor: a zero command for every new frame."""
+
+    def __init__(self, probe):
+        self.probe = probe
+        self.tac = probe.subscribe(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+        self.status = probe.subscribe(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+        self.pub = probe.node.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
+        self.sent = set()
+
+    def pump(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.probe.executor.spin_once(timeout_sec=0.01)
+            if self.tac:
+                seq = self.tac[-1][1].seq
+                if seq not in self.sent:
+                    self.sent.add(seq)
+                    self.pub.publish(FingertipCommand(seq=seq, mode=0))
+
+
+def read_log(path):
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, ros_env, tmp_path):
+    log = tmp_path / "cmd.jsonl"
+    client = LockstepClient(probe)
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
+    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", dict(KIN, command_log=str(log)))
+    probe.wait_for(lambda: client.status and client.tac, 20, "driver and monitor")
+    client.pump(1.0)
+    n_before = len([e for e in read_log(log) if e["applied"]])
+    assert n_before > 20, "lockstep advanced with commands"
+    assert not client.status[-1][1].stopped
+    set_param(probe, "hand_driver", "fault_pdc_offset", 600.0)  # every pdc reading now > 2280
+    client.pump(1.0)
+    first_bad = next(m for _, m in client.tac if max(f.pdc for f in m.fingers) > 2280)
+    stopped = [(t, m) for t, m in client.status if m.stopped]
+    assert stopped, "the monitor latched a stop"
+    t_stop, trip = stopped[0]
+    assert trip.reason == SafetyStatus.REASON_OVER_PRESSURE and trip.value > 2280 and trip.threshold == 2280
+    assert trip.judged_seq in (first_bad.seq - 1, first_bad.seq)
+    t_next = next(t for t, m in client.tac if m.seq == first_bad.seq + 1)
+    assert t_stop <= t_next, "the stop is out before the next control period's frame"
+    entries = read_log(log)
+    assert not [e for e in entries if e["applied"] and e["seq"] >= first_bad.seq], "no command after over-pressure"
+    assert [e for e in entries if e["seq"] >= first_bad.seq], "the driver kept opening the grip"
+    res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
+    assert not res.success and "still holds" in res.message
+    set_param(probe, "hand_driver", "fault_pdc_offset", 0.0)
+    client.pump(0.5)
+    res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
+    assert res.success, res.message
+    probe.wait_for(lambda: not client.status[-1][1].stopped, 5, "status cleared")
+    # the driver's own hard limit (2350) tripped too: it holds until the next episode reset
+    assert any("driver hard limit" in (e["blocked"] or "") for e in read_log(log))
+    client.pump(0.3)
+    assert not [e for e in read_log(log) if e["applied"] and e["seq"] > first_bad.seq]
+    res = probe.call(ResetEpisode, common.SRV_HAND_RESET, ResetEpisode.Request(episode_id=1, seed=3))
+    assert res.success, res.message
+    client.pump(0.5)
+    later = [e for e in read_log(log) if e["applied"] and e["seq"] > first_bad.seq]
+    assert later, "commands are applied again after both resets"
+
+
+def _frame(seq, pdc=2100):
+    arr = BioTacArray(seq=seq, finger_names=["index", "middle", "ring", "thumb"])
+    fingers = []
+    for name in arr.finger_names:
+        bt = BioTac(finger_name=name, pdc=pdc, tdc=2500, tac=2048)
+        bt.pac = np.full(22, 2048, np.uint16)
+        bt.electrodes = np.full(19, 3000, np.uint16)
+        fingers.append(bt)
+    arr.fingers = fingers
+    tips = FingertipState(seq=seq, finger_names=list(arr.finger_names))
+    from geometry_msgs.msg import Point
+
+    tips.positions = [Point(x=0.1, y=0.03, z=0.03), Point(x=0.1, y=0.0, z=0.03), Point(x=0.1, y=-0.03, z=0.03),
+                      Point(x=0.1, y=0.02, z=0.0)]
+    return arr, tips
+
+
+def test_stale_sensor_trips_watchdog(procs, probe, ros_env, tmp_path):
+    status = probe.subscribe(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+    pub_t = probe.node.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    pub_f = probe.node.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml", {"stale_timeout": 0.3})
+    probe.wait_for(lambda: pub_t.get_subscription_count() and pub_f.get_subscription_count() and status, 20, "monitor")
+    for seq in range(1, 21):
+        t, f = _frame(seq)
+        pub_f.publish(f), pub_t.publish(t)
+        probe.spin_for(0.01)
+    probe.wait_for(lambda: status[-1][1].judged_seq == 20, 5, "frames judged")
+    assert not status[-1][1].stopped
+    t_last = time.monotonic()
+    probe.wait_for(lambda: status[-1][1].stopped, 5, "watchdog")
+    stop_t, msg = next((t, m) for t, m in status if m.stopped)
+    assert msg.reason == SafetyStatus.REASON_STALE
+    assert 0.3 <= stop_t - t_last < 0.3 + 0.25, "trips within the timeout plus one heartbeat"
+    probe.spin_for(0.3)
+    assert status[-1][1].stopped, "latched"
+
+
+def _const_policy(mean, policy_id, std=1e-3):
+    """A policy whose mean is (almost exactly) ``mean`` everywhere: one very wide RBF."""
+    return {
+        "kind": "gaussian",
+        "features": {"kind": "centres", "lower": [0.0, 0.0, 0.0], "upper": [1.0, 1.0, 1.0], "counts": [],
+                     "variances": [1e8, 1e8, 1e8], "centres": [0.5, 0.5, 0.5]},
+        "action_dim": 2, "theta_mu": list(mean), "sigma": [std**2, 0.0, 0.0, std**2],
+        "action_low": [-0.1, -0.1], "action_high": [0.1, 0.1], "iteration": 1, "policy_id": policy_id,
+    }
+
+
+def test_executor_switches_policy_and_rejects_malformed(procs, probe, ros_env, tmp_path):
+    states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+    cmds = probe.subscribe(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
+    pub = probe.node.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
+    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", KIN)
+    ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", {"explore": False})
+    pub.publish(policy_to_msg(_const_policy([0.0, 0.001], "A")))
+    probe.wait_for(lambda: len(states) > 30, 30, "samples under policy A")
+    assert {m.policy_id for _, m in states} == {"A"}
+    assert np.allclose([m.delta[1] for _, m in cmds], 0.001, atol=1e-6)
+    t_switch = time.monotonic()
+    pub.publish(policy_to_msg(_const_policy([0.0, -0.001], "B")))
+    probe.wait_for(lambda: any(m.policy_id == "B" for _, m in states), 10, "policy B in force")
+    after = [m for t, m in cmds if t > t_switch]
+    i = next(k for k, m in enumerate(after) if m.delta[1] < 0)
+    assert all(m.delta[1] < 0 for m in after[i:]), "once switched, every command is B's"
+    assert i <= 2, "the switch happens on the next step (allowing for commands in flight)"
+    bad = policy_to_msg(_const_policy([0.0, 0.001], "C"))
+    bad.sigma = [1.0, 2.0, 2.0, 1.0]  # symmetric but not positive definite
+    pub.publish(bad)
+    wrong_dims = policy_to_msg(_const_policy([0.0, 0.001], "D"))
+    wrong_dims.theta_mu = [0.0, 0.001, 0.5]
+    probe.spin_for(0.2)
+    pub.publish(wrong_dims)
+    n = len(states)
+    probe.spin_for(1.5)
+    assert len(states) > n + 20
+    assert {m.policy_id for _, m in states[n:]} == {"B"}, "malformed policies leave B in force"
+    out = ex.output()
+    assert "rejected policy 'C'" in out and "not positive definite" in out
+    assert "rejected policy 'D'" in out and "theta_mu" in out
