@@ -9,9 +9,10 @@ as MJCF text from :mod:`dexrl_ros.sim.hand_spec` (no model file is read or downl
   ~17 x 29 mm sensor, 10 g) centred on the tip site, soft contact (solref 0.01) and friction
   ``object.friction`` (condim 4: sliding + torsional);
 - one position actuator per joint (kp, kv, torque limit force_limit, ctrlrange = joint range);
-- contacts: the object collides with the palm, the links and the BioTacs; the BioTacs collide with
-  each other; links never collide with links or the palm (contype/conaffinity bits), and the palm
-  is explicitly excluded with every finger body as well;
+- contacts: the object collides with the palm and the BioTacs; the BioTacs collide with each
+  other; the links collide with nothing (contype/conaffinity bits: in this pinch only the
+  fingertips should touch the object, and a link touching it would steal load from the BioTac
+  signal), and the palm is explicitly excluded with every finger's first two bodies as well;
 - the object is a free box (or cylinder, axis along palm y) of mass ``object.mass``; gravity
   ``object.gravity`` is given in the palm frame, which is the world frame of the model.
 """
@@ -20,7 +21,7 @@ import numpy as np
 
 from . import hand_spec as hs
 
-LINK_RADIUS = 0.0075
+LINK_RADIUS = 0.0065
 FINGER_MASSES = (0.0119, 0.065, 0.0355, 0.0096)
 THUMB_MASSES = (0.0176, 0.0119, 0.038, 0.0388)
 BIOTAC_MASS = 0.010
@@ -56,10 +57,20 @@ def _chain_xml(chain, finger, masses, link_lengths):
         xml_open.append(body)
     tip = (
         f'<site name="{finger}_tip" pos="{_f(chain.tip)}" size="0.003" rgba="1 0 0 1"/>'
-        f'<geom name="{finger}_biotac" class="biotac" type="capsule" pos="{_f(chain.tip)}" '
-        f'size="{hs.BIOTAC_RADIUS} {hs.BIOTAC_HALF_LENGTH}" mass="{BIOTAC_MASS}"/>'
+        f'<geom name="{finger}_biotac" class="biotac" type="ellipsoid" pos="{_f(chain.tip)}" '
+        f'size="{hs.BIOTAC_RADIUS} {hs.BIOTAC_RADIUS} {hs.BIOTAC_RADIUS + hs.BIOTAC_HALF_LENGTH}" mass="{BIOTAC_MASS}"/>'
     )
     return "".join(xml_open) + tip + "</body>" * 4
+
+
+def _lookat(pos, target, up=(-1.0, 0.0, 0.0)):
+    """MJCF camera xyaxes looking from pos at target with 'up' (default: against gravity)."""
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(x, f)
+    return _f(np.concatenate([x, y]))
 
 
 def model_xml(cfg, object_width=None):
@@ -111,22 +122,29 @@ def model_xml(cfg, object_width=None):
     <quality shadowsize="2048"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
   </visual>
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.62 0.72" rgb2="0.12 0.13 0.16" width="256" height="256"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.32 0.34 0.37" rgb2="0.26 0.28 0.30" width="256" height="256"/>
+    <material name="floor" texture="grid" texrepeat="8 8" reflectance="0.05"/>
+  </asset>
   <default>
     <joint damping="{m['joint_damping']}" armature="{m['armature']}"/>
     <geom contype="2" conaffinity="1" condim="3" friction="{fr} 0.005 0.0001" solref="0.004 1"/>
-    <default class="link"><geom contype="2" conaffinity="1"/></default>
+    <default class="link"><geom contype="2" conaffinity="0"/></default>
     <default class="biotac">
       <geom contype="4" conaffinity="5" condim="4" friction="{fr} 0.003 0.0001" solref="0.01 1"
-            solimp="0.9 0.95 0.002" rgba="0.85 0.72 0.45 1"/>
+            solimp="0.9 0.95 0.002" margin="0.0005" rgba="0.85 0.72 0.45 1"/>
     </default>
     <default class="object">
-      <geom contype="1" conaffinity="7" condim="4" friction="{fr} 0.003 0.0001" rgba="0.2 0.45 0.85 1"/>
+      <geom contype="1" conaffinity="5" condim="4" friction="{fr} 0.003 0.0001" rgba="0.2 0.45 0.85 1"/>
     </default>
   </default>
   <worldbody>
-    <light pos="0.3 0.3 0.4" dir="-0.6 -0.6 -0.5" diffuse="0.6 0.6 0.6"/>
-    <camera name="side" pos="0.06 0.30 0.03" xyaxes="0 0 -1 -1 0 0" fovy="40"/>
-    <camera name="oblique" pos="0.28 0.26 0.10" xyaxes="-0.68 0.73 0 0.25 0.23 0.94" fovy="40"/>
+    <light pos="-0.3 0.3 0.2" dir="0.7 -0.6 -0.3" diffuse="0.7 0.7 0.7" castshadow="true"/>
+    <camera name="side" pos="0.05 0.42 0.02" xyaxes="{_lookat((0.05, 0.42, 0.02), (0.05, 0.0, 0.02))}" fovy="40"/>
+    <camera name="oblique" pos="0.24 0.30 -0.12" xyaxes="{_lookat((0.24, 0.30, -0.12), (0.07, 0.02, 0.03))}" fovy="38"/>
+    <camera name="closeup" pos="0.16 0.16 -0.02" xyaxes="{_lookat((0.16, 0.16, -0.02), (0.1, 0.02, 0.04))}" fovy="38"/>
+    <geom name="floor" type="plane" pos="0.2 0 0" zaxis="-1 0 0" size="0.5 0.5 0.01" material="floor" contype="0" conaffinity="0"/>
     <body name="palm">
       <geom name="palm_geom" type="box" pos="-0.0093 0 -0.0475" size="0.0204 0.0565 0.0475" rgba="0.2 0.2 0.22 1"/>
       {''.join(parts)}

@@ -42,7 +42,8 @@ class MujocoBackend(HandBackend):
         self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in hs.JOINT_NAMES])
         self._sites = np.array([m.site(f"{f}_tip").id for f in hs.FINGERS])
         self._tip_bodies = np.array([m.body(f"{f}_distal").id for f in hs.FINGERS])
-        self._biotac_geom = {m.geom(f"{f}_biotac").id: i for i, f in enumerate(hs.FINGERS)}
+        self._biotac_ids = [m.geom(f"{f}_biotac").id for f in hs.FINGERS]
+        self._biotac_geom = {g: i for i, g in enumerate(self._biotac_ids)}
         self._obj_body = m.body("object").id
         self._obj_geom = m.geom("object").id
         self._obj_jnt = m.joint("object_free").id
@@ -70,6 +71,13 @@ class MujocoBackend(HandBackend):
         m.geom_size[g] = size
         m.geom_rbound[g] = float(np.linalg.norm(half))
         m.geom_aabb[g, 3:] = half if self._shape == "box" else np.array([size[0], size[0], size[1]])
+        # the body's bounding-volume hierarchy (mid-phase collision) was built for the compiled
+        # size: update it too, or contacts with a wider object are missed
+        b = self._obj_body
+        body_half = half if self._shape == "box" else np.array([size[0], size[1], size[0]])  # cylinder axis = y
+        for node in range(m.body_bvhadr[b], m.body_bvhadr[b] + m.body_bvhnum[b]):
+            m.bvh_aabb[node, :3] = 0.0
+            m.bvh_aabb[node, 3:] = body_half
         self.object_width = float(w)
 
     # --- sensing ------------------------------------------------------------------------
@@ -154,49 +162,105 @@ class MujocoBackend(HandBackend):
         ti0 = self.ctrl.index.fk(q0[0:4])
         tt0 = self.ctrl.thumb.fk(q0[12:16])
         center = 0.5 * (ti0 + tt0) + np.array([jitter[0], 0.0, jitter[1]])
-        # index pad bottom (index distal ~horizontal) and object centre below it
-        gap = 0.003
-        z_top = center[2] + 0.5 * (w + 2 * hs.BIOTAC_RADIUS) + gap
-        dz_open = w + 2 * hs.BIOTAC_RADIUS + 2 * gap + 0.004
+        # open pinch around the centre, object at the centre (the BioTacs clear it by ~3 mm)
+        dz_open = w + 0.022 + 0.006
         ti, tt = self.ctrl.pinch_targets(center, dx0, dz_open)
-        ti[2] = z_top
-        tt[2] = z_top - dz_open
         self.ctrl.set_posture(q0)
         self.ctrl.solve(ti, tt, iters=80)
-        d.qpos[self._qadr] = self.ctrl.q
-        d.qvel[:] = 0.0
-        obj_z = self.ctrl.tip_index[2] - hs.BIOTAC_RADIUS - gap - 0.5 * w
+        self._teleport()
         qa = self._obj_qadr
-        d.qpos[qa : qa + 3] = (self.ctrl.tip_index[0], 0.5 * hs.FINGER_SPACING, obj_z)
+        d.qpos[qa : qa + 3] = (center[0], 0.5 * hs.FINGER_SPACING, center[2])
         d.qpos[qa + 3 : qa + 7] = (1.0, 0.0, 0.0, 0.0)
-        d.ctrl[:] = self.ctrl.q
         mujoco.mj_forward(m, d)
         self.biotac.reset()
-        # close the pinch without gravity until the grip pressure reaches p0
-        m.opt.gravity[:] = 0.0
-        try:
-            reached = False
-            for k in range(int(self.cfg["mujoco"]["settle_steps"])):
-                force, _ = self._contacts()
-                p = self.cfg["biotac"]["pdc_saturation"] * np.tanh(self.cfg["biotac"]["pdc_gain"] * force / self.cfg["biotac"]["pdc_saturation"])
-                avg = 0.5 * (p[0] + p[3])
-                if avg >= p0 and min(p[0], p[3]) > t["contact_lost_pressure"]:
-                    reached = True
-                    break
-                step = 0.001 if avg < 0.3 * p0 else 0.0003
-                self.ctrl.apply((0.0, -step))
-                # hold the object still while the fingers close on it
-                d.qvel[self._obj_dadr : self._obj_dadr + 6] *= 0.0
-                self._advance()
-            self.reset_reached = reached
-        finally:
-            m.opt.gravity[:] = self._gravity
+        self.reset_reached = self._close_grip(p0)
         for _ in range(3):
             self._advance()
         self.time = 0.0
         force, _ = self._contacts()
         self.biotac.reset(force)
         return self._make_obs()
+
+    def _gap(self, finger):
+        """Signed distance (m) between a BioTac and the object (negative: penetration)."""
+        return mujoco.mj_geomDistance(self.model, self.data, self._biotac_ids[finger], self._obj_geom, 0.05, None)
+
+    def _teleport(self):
+        d = self.data
+        d.qpos[self._qadr] = self.ctrl.q
+        d.qvel[:] = 0.0
+        d.ctrl[:] = self.ctrl.q
+        mujoco.mj_kinematics(self.model, d)
+
+    def _advance_pinned(self, pose):
+        """One control period with the object held at ``pose`` (reset only)."""
+        m, d = self.model, self.data
+        qa, da = self._obj_qadr, self._obj_dadr
+        d.ctrl[:] = self.ctrl.q
+        for _ in range(self.n_sub):
+            mujoco.mj_step(m, d)
+            d.qpos[qa : qa + 7] = pose
+            d.qvel[da : da + 6] = 0.0
+        mujoco.mj_forward(m, d)
+
+    def _close_grip(self, p0):
+        """Close index and thumb on the object until avg pressure ~ p0; True if reached.
+
+        1. kinematic approach (no physics): each tip target moves along z by its BioTac's
+           distance to the object until both just touch;
+        2. with gravity off, squeeze symmetrically (index down, thumb up) by an amount estimated
+           from p0, corrected from the measured pressure after each settling period;
+        3. gravity on. At most ``mujoco.settle_steps`` control periods are simulated.
+        """
+        m, d = self.model, self.data
+        b = self.cfg["biotac"]
+        for _ in range(12):
+            gi, gt = self._gap(0), self._gap(3)
+            if abs(gi) < 2e-4 and abs(gt) < 2e-4:
+                break
+            ti = self.ctrl.tip_index.copy()
+            tt = self.ctrl.tip_thumb.copy()
+            ti[2] -= gi
+            tt[2] += gt
+            self.ctrl.solve(ti, tt, iters=30)
+            self._teleport()
+        mujoco.mj_forward(m, d)
+        qa, da = self._obj_qadr, self._obj_dadr
+        pose = d.qpos[qa : qa + 7].copy()
+        k_est = 25.0 / 0.001  # avg pressure counts per m of squeeze (rough, corrected below)
+        squeeze = p0 / k_est
+        done = 0.0
+        reached = False
+        budget = int(self.cfg["mujoco"]["settle_steps"])
+        m.opt.gravity[:] = 0.0
+        try:
+            for _ in range(4):
+                # ramp the squeeze in over 4 periods, settle 4 periods, measure
+                inc = (squeeze - done) / 4.0
+                for k in range(8):
+                    if budget <= 0:
+                        break
+                    if k < 4:
+                        ti = self.ctrl.tip_index.copy()
+                        tt = self.ctrl.tip_thumb.copy()
+                        ti[2] -= 0.5 * inc
+                        tt[2] += 0.5 * inc
+                        self.ctrl.solve(ti, tt, iters=3)
+                        done += inc
+                    self._advance_pinned(pose)
+                    budget -= 1
+                force, _ = self._contacts()
+                p = b["pdc_saturation"] * np.tanh(b["pdc_gain"] * force / b["pdc_saturation"])
+                avg = 0.5 * (p[0] + p[3])
+                if abs(avg - p0) < 0.15 * p0 and min(p[0], p[3]) > self.cfg["task"]["contact_lost_pressure"]:
+                    reached = True
+                    break
+                if budget <= 0:
+                    break
+                squeeze = max(0.0, done + (p0 - avg) / k_est)
+        finally:
+            m.opt.gravity[:] = self._gravity
+        return reached
 
     def step(self, action):
         mm = self.ctrl.metric(action)

@@ -1,0 +1,71 @@
+"""``dexrl sim ...`` commands: render a picture of the hand, plot an episode trace.
+
+- ``dexrl sim render [--out PNG] [--width W --height H] [--camera oblique|side] [--seed N]
+  [--config YAML]``: offscreen MuJoCo picture of the hand pinching the object (set
+  ``MUJOCO_GL=egl``, or ``osmesa``, on a machine without a display; EGL is the default here).
+- ``dexrl sim trace [--backend mujoco|kinematic] [--seed N] [--out PNG] [--policy random|hold]
+  [--config YAML]``: run one episode and plot pressure, distance and actions over time.
+"""
+
+import os
+import sys
+
+
+def register(subparsers):
+    p = subparsers.add_parser("sim", help="simulated Allegro hand: render a picture, plot an episode trace")
+    sub = p.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
+    r = sub.add_parser("render", help="offscreen PNG of the hand pinching the object")
+    r.add_argument("--out", default="docs/img/sim_hand.png", help="output PNG path")
+    r.add_argument("--width", type=int, default=640)
+    r.add_argument("--height", type=int, default=480)
+    r.add_argument("--camera", default="side", choices=("oblique", "side", "closeup"))
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--config", default=None, help="sim YAML (default: built-in = config/sim.yaml)")
+    r.set_defaults(func=cmd_render)
+    t = sub.add_parser("trace", help="run one episode, plot the pressure/distance trace")
+    t.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="docs/img/sim_trace.png", help="output PNG path")
+    t.add_argument("--policy", default="random", choices=("random", "hold"), help="random actions or zero actions")
+    t.add_argument("--config", default=None)
+    t.set_defaults(func=cmd_trace)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _mkdir_for(path):
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+
+
+def cmd_render(args):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .render import render_png
+
+    try:
+        _mkdir_for(args.out)
+        info = render_png(args.out, width=args.width, height=args.height, camera=args.camera, seed=args.seed, config=args.config)
+    except ValueError as exc:
+        print(f"dexrl sim render: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # GL context problems are environment issues, say what to do
+        print(
+            f"dexrl sim render: offscreen rendering failed ({type(exc).__name__}: {exc}).\n"
+            "Set MUJOCO_GL=egl (needs libegl1 + libgl1-mesa-dri) or MUJOCO_GL=osmesa (needs libosmesa6).",
+            file=sys.stderr,
+        )
+        return 1
+    print(f"wrote {args.out} ({info})")
+    return 0
+
+
+def cmd_trace(args):
+    from .render import trace_png
+
+    try:
+        _mkdir_for(args.out)
+        summary = trace_png(args.out, backend=args.backend, seed=args.seed, policy=args.policy, config=args.config)
+    except ValueError as exc:
+        print(f"dexrl sim trace: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out} ({summary})")
+    return 0

@@ -1,0 +1,122 @@
+"""Pictures: an offscreen render of the MuJoCo hand and an episode trace plot."""
+
+import numpy as np
+
+from . import task
+from .config import load_config
+
+
+def _save_rgb_png(path, rgb):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image
+
+    matplotlib.image.imsave(path, rgb)
+
+
+def render_png(path, width=640, height=480, camera="side", seed=0, config=None):
+    """Reset the MuJoCo hand (closed pinch), hold it for 0.2 s and write a PNG; returns a note."""
+    from .mujoco_backend import MujocoBackend
+
+    cfg = load_config(config)
+    hand = MujocoBackend(cfg)
+    try:
+        obs = hand.reset(seed=seed)
+        for _ in range(20):
+            obs = hand.step(np.zeros(2))
+        rgb = hand.render(width=width, height=height, camera=camera)
+    finally:
+        hand.close()
+    _save_rgb_png(path, rgb)
+    p = obs.pressure
+    return f"width {obs.object_width * 1000:.1f} mm, pressure index {p[0]:.0f} thumb {p[3]:.0f} ring {p[2]:.0f} counts"
+
+
+def run_episode(backend="kinematic", seed=0, policy="random", config=None, steps=None):
+    """One episode through the env; returns a dict of per-step arrays and the end reason."""
+    from .env import PinchStabilizeEnv
+
+    env = PinchStabilizeEnv(backend=backend, config=config)
+    try:
+        rng = np.random.default_rng(seed)
+        _, info = env.reset(seed=seed)
+        rec = {k: [] for k in ("t", "dx", "dz", "p_index", "p_thumb", "p_middle", "p_ring", "avg_p", "a1", "a2", "reward")}
+
+        def add(info, a, r):
+            rec["t"].append(info["time"])
+            rec["dx"].append(info["dx"])
+            rec["dz"].append(info["dz"])
+            p = info["pressure"]
+            rec["p_index"].append(p[0])
+            rec["p_middle"].append(p[1])
+            rec["p_ring"].append(p[2])
+            rec["p_thumb"].append(p[3])
+            rec["avg_p"].append(info["avg_pressure"])
+            rec["a1"].append(a[0])
+            rec["a2"].append(a[1])
+            rec["reward"].append(r)
+
+        add(info, np.zeros(2), np.nan)
+        reason = "truncated"
+        n = env.episode_steps if steps is None else steps
+        b = env.cfg["task"]["action_bound"]
+        for _ in range(n):
+            a = rng.uniform(-b, b, size=2) if policy == "random" else np.zeros(2)
+            _, r, term, trunc, info = env.step(a)
+            add(info, a, r)
+            if term:
+                reason = info["reason"]
+                break
+            if trunc:
+                break
+        out = {k: np.array(v) for k, v in rec.items()}
+        out["reason"] = reason
+        out["width"] = info["object_width"]
+        out["cfg"] = env.cfg
+        return out
+    finally:
+        env.close()
+
+
+def trace_png(path, backend="kinematic", seed=0, policy="random", config=None):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = run_episode(backend=backend, seed=seed, policy=policy, config=config)
+    cfg = ep["cfg"]
+    t = ep["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.4), sharex=True)
+    ax = axes[0]
+    ax.plot(t, ep["p_index"], label="index", lw=1)
+    ax.plot(t, ep["p_thumb"], label="thumb", lw=1)
+    ax.plot(t, ep["p_middle"], label="middle", lw=0.8, alpha=0.7)
+    ax.plot(t, ep["p_ring"], label="ring", lw=0.8, alpha=0.7)
+    ax.plot(t, ep["avg_p"], "k", label="avg(p) index+thumb", lw=1.6)
+    ax.axhline(cfg["task"]["p_desired"], color="g", ls="--", lw=1, label="p_d")
+    ax.axhline(cfg["task"]["emergency_pressure"], color="r", ls=":", lw=1, label="emergency")
+    ax.axhline(cfg["task"]["contact_lost_pressure"], color="0.5", ls=":", lw=1, label="contact lost")
+    ax.set_ylabel("pdc - baseline (counts)")
+    ax.legend(fontsize=7, ncol=4, loc="upper left")
+    ax = axes[1]
+    ax.plot(t, 1000 * ep["dx"], label="dx = x_index - x_thumb")
+    ax.plot(t, 1000 * (ep["dz"] - ep["dz"][0]), label="dz - dz(0)")
+    ax.axhline(1000 * cfg["task"]["dx_desired"], color="g", ls="--", lw=1, label="dx_d")
+    ax.set_ylabel("mm")
+    ax.legend(fontsize=7, loc="upper left")
+    ax = axes[2]
+    ax.step(t, ep["a1"], where="post", label="a1 (dx)", lw=1)
+    ax.step(t, ep["a2"], where="post", label="a2 (dz)", lw=1)
+    ax.set_ylabel("action (normalised)")
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(
+        f"{backend} backend, seed {seed}, {ep['width'] * 1000:.1f} mm object, {len(t) - 1} steps, end: {ep['reason']}", fontsize=10
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    ret = float(np.nansum(ep["reward"]))
+    return f"{len(t) - 1} steps, end {ep['reason']}, return {ret:.2f}"

@@ -1,0 +1,40 @@
+"""The dexrl sim commands write their pictures."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _run(args, tmp_path):
+    env = dict(os.environ, PYTHONPATH=ROOT, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    return subprocess.run([sys.executable, "-m", "dexrl_ros.cli", "sim", *args], env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+
+
+def _is_png(path):
+    with open(path, "rb") as fh:
+        return fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_trace_writes_png(tmp_path):
+    out = tmp_path / "trace.png"
+    res = _run(["trace", "--backend", "kinematic", "--seed", "1", "--out", str(out)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert _is_png(out) and "steps" in res.stdout
+
+
+def test_render_writes_png(tmp_path):
+    out = tmp_path / "hand.png"
+    res = _run(["render", "--out", str(out), "--width", "320", "--height", "240"], tmp_path)
+    if res.returncode == 1 and "offscreen rendering failed" in res.stderr:
+        pytest.skip("no offscreen OpenGL on this machine: " + res.stderr.strip().splitlines()[0])
+    assert res.returncode == 0, res.stderr
+    assert _is_png(out)
+
+
+def test_bad_backend_is_a_usage_error(tmp_path):
+    res = _run(["trace", "--backend", "bullet"], tmp_path)
+    assert res.returncode == 2 and "bullet" in res.stderr

@@ -1,0 +1,172 @@
+"""Gymnasium environment: checker, terminations, reproducibility, validation, long-run stability."""
+
+import collections
+
+import gymnasium
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import dexrl_ros  # noqa: F401  (registers the env id)
+from dexrl_ros.sim import task
+from dexrl_ros.sim.backend import make_backend
+from dexrl_ros.sim.config import load_config
+from dexrl_ros.sim.env import PinchStabilizeEnv
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_env_checker_passes(backend):
+    env = PinchStabilizeEnv(backend=backend)
+    check_env(env, skip_render_check=True)
+    env.close()
+
+
+def test_registered_id_makes_the_env():
+    env = gymnasium.make("dexrl_ros/PinchStabilize-v0", backend="kinematic")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert env.action_space.shape == (2,) and env.action_space.high[0] == pytest.approx(0.1)
+    env.close()
+
+
+def _rollout(env, seed, n_steps=100):
+    rng = np.random.default_rng(seed + 1000)
+    obs, info = env.reset(seed=seed)
+    out = [obs.copy()]
+    rewards = []
+    for _ in range(n_steps):
+        obs, r, term, trunc, info = env.step(rng.uniform(-0.1, 0.1, 2))
+        out.append(obs.copy())
+        rewards.append(r)
+        if term or trunc:
+            break
+    return np.array(out), np.array(rewards), info
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_same_seed_same_trajectory(backend):
+    a = _rollout(PinchStabilizeEnv(backend=backend), seed=7)
+    b = _rollout(PinchStabilizeEnv(backend=backend), seed=7)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[2]["pdc"], b[2]["pdc"])
+    c = _rollout(PinchStabilizeEnv(backend=backend), seed=8)
+    assert len(c[0]) != len(a[0]) or not np.array_equal(c[0], a[0])
+
+
+@pytest.mark.parametrize("backend,episodes", [("kinematic", 150), ("mujoco", 25)])
+def test_random_episodes_terminate_with_documented_reasons(backend, episodes):
+    env = PinchStabilizeEnv(backend=backend)
+    reasons = collections.Counter()
+    for ep in range(episodes):
+        obs, r, term, trunc, info = None, 0.0, False, False, {}
+        _, info = env.reset(seed=ep)
+        for k in range(200):
+            obs, r, term, trunc, info = env.step(env.action_space.sample())
+            if term or trunc:
+                break
+        assert term or trunc
+        if term:
+            assert info["reason"] in ("over_pressure", "workspace_exit", "contact_lost")
+            assert task.REASON_CODES[info["reason"]] == info["reason_code"]
+            assert r <= -env.cfg["task"]["terminal_cost"]  # high cost on the last sample
+            reasons[info["reason"]] += 1
+        else:
+            assert info["reason"] == "none" and info["step"] == env.cfg["task"]["episode_steps"]
+            reasons["truncated"] += 1
+    assert reasons["over_pressure"] > 0 and reasons["contact_lost"] > 0, reasons
+
+
+def test_each_reason_reachable_kinematic():
+    env = PinchStabilizeEnv(backend="kinematic")
+    for action, reason in (([0.0, -0.1], "over_pressure"), ([0.0, 0.1], "contact_lost")):
+        env.reset(seed=1)
+        for _ in range(100):
+            _, _, term, _, info = env.step(np.array(action))
+            if term:
+                break
+        assert info["reason"] == reason
+    narrow = PinchStabilizeEnv(
+        backend="kinematic",
+        config={"task": {"dx_range": [-0.004, 0.004], "reset_dx_range": [0, 0], "dx_desired_range": [0, 0]}},
+    )
+    narrow.reset(seed=1)
+    for _ in range(100):
+        _, _, term, _, info = narrow.step(np.array([0.1, -0.0]))
+        if term:
+            break
+    assert info["reason"] == "workspace_exit"
+
+
+def test_bad_parameters_raise_clear_value_errors():
+    with pytest.raises(ValueError, match="object.width"):
+        load_config({"object": {"width": -0.01}})
+    with pytest.raises(ValueError, match="backend"):
+        make_backend("bullet")
+    with pytest.raises(ValueError, match="backend"):
+        load_config({"backend": "bullet"})
+    with pytest.raises(ValueError, match="backend"):
+        PinchStabilizeEnv(backend="bullet")
+    with pytest.raises(ValueError, match="unknown configuration parameter 'task.foo'"):
+        load_config({"task": {"foo": 1}})
+    with pytest.raises(ValueError, match="mujoco.timestep"):
+        load_config({"mujoco": {"timestep": 0.003}})
+    with pytest.raises(ValueError, match="object.mass"):
+        load_config({"object": {"mass": float("nan")}})
+    env = PinchStabilizeEnv(backend="kinematic")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="object_width"):
+        env.reset(seed=0, options={"object_width": -0.02})
+    with pytest.raises(ValueError, match="dx_desired"):
+        env.reset(seed=0, options={"dx_desired": 1.0})
+    hand = make_backend("kinematic")
+    with pytest.raises(ValueError, match="shape"):
+        hand.step(np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="finite"):
+        hand.step([np.inf, 0.0])
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_width_randomisation(backend):
+    hand = make_backend(backend, load_config({"object": {"width_range": [0.02, 0.045]}}))
+    widths = []
+    for ep in range(6):
+        obs = hand.reset(seed=ep)
+        widths.append(obs.object_width)
+        for _ in range(5):
+            obs = hand.step(np.zeros(2))
+        assert obs.pressure[0] > 5 and obs.pressure[3] > 5, (ep, obs.object_width, obs.pressure)
+        # dz at the grip follows the width
+        assert obs.relative_tip[1] == pytest.approx(obs.object_width + 0.02, abs=0.008)
+    assert len(set(widths)) == 6 and 0.02 <= min(widths) and max(widths) <= 0.045
+    assert make_backend(backend).reset(seed=0, object_width=0.04).object_width == 0.04
+
+
+def test_long_random_command_run_stays_finite_and_stable():
+    cfg = load_config({"object": {"width_range": [0.02, 0.045]}})
+    hand = make_backend("mujoco", cfg)
+    rng = np.random.default_rng(0)
+    m, d = hand.model, hand.data
+    hand.reset(seed=0)
+    for k in range(3000):
+        if k % 250 == 0:
+            hand.reset()
+        # random commands, including saturated ones and e-stop style grip opening
+        if rng.random() < 0.05:
+            obs = hand.open_grip()
+        else:
+            obs = hand.step(rng.uniform(-0.3, 0.3, 2))
+        assert np.all(np.isfinite(obs.joint_positions)) and np.all(np.isfinite(obs.fingertip_positions))
+    assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
+    bad = [mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS]
+    assert all(d.warning[int(w)].number == 0 for w in bad)
+    assert d.warning[int(mujoco.mjtWarning.mjWARN_CONTACTFULL)].number == 0
+    # joints stay (nearly) within their ranges
+    q = np.array([d.qpos[a] for a in hand._qadr])
+    r = np.array([m.jnt_range[m.joint(n).id] for n in hand.joint_names])
+    assert np.all(q >= r[:, 0] - 0.05) and np.all(q <= r[:, 1] + 0.05)
