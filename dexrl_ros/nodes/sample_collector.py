@@ -87,7 +87,8 @@ class Collector(Node):
         self.recorder = EpisodeRecorder(self.run_dir, topics, task_topic, latched_topics=latched,
                                         compress=self.p["compression"],
                                         preroll_max=self.p["preroll_max_messages"],
-                                        clock=self._now_ns, custom_data={"dexrl.run": run})
+                                        clock=self._now_ns if self._sim_time() else time.time_ns,
+                                        custom_data={"dexrl.run": run})
         self.cb_ns = 0
         self.subs = [
             self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
@@ -98,7 +99,13 @@ class Collector(Node):
         self.get_logger().info(f"recording {len(topics)} topics into {self.run_dir}/ "
                                f"(episodes cut on {task_topic})")
 
-    def _now_ns(self):
+    def _sim_time(self):
+        try:
+            return bool(self.get_parameter("use_sim_time").value)
+        except Exception:
+            return False
+
+    def _now_ns(self):  # ~11 us with rclpy; only used on sim time (wall time: time.time_ns)
         return self.get_clock().now().nanoseconds
 
     def _make_callback(self, topic):
@@ -136,6 +143,7 @@ class Collector(Node):
         rec = getattr(self, "recorder", None)
         if rec is None:
             return
+        io_in_callbacks = rec.episode_io_ns
         try:
             s = rec.close()
         except Exception as exc:
@@ -148,7 +156,7 @@ class Collector(Node):
             eps = max(1, rec.stats["episodes"])
             self.get_logger().info(
                 f"{n} messages received, {rec.stats['written']} written, {rec.stats['episodes']} episodes; "
-                f"{(self.cb_ns - rec.episode_io_ns) / n / 1e3:.1f} us/message in callbacks "
+                f"{(self.cb_ns - io_in_callbacks) / n / 1e3:.1f} us/message in callbacks "
                 f"({rec.write_ns / max(1, rec.stats['written']) / 1e3:.1f} us of it in bag writes), "
                 f"{rec.episode_io_ns / eps / 1e6:.1f} ms per episode to open+finish its bag")
 
