@@ -125,7 +125,7 @@ class KinematicBackend(HandBackend):
         center = self.center + np.array([jitter[0], 0.0, jitter[1]])
         ti, tt = self.ctrl.pinch_targets(center, dx0, dz0)
         self.ctrl.set_posture(hand_spec.nominal_posture())
-        self.ctrl.solve(ti, tt, iters=60)
+        self.ctrl.solve(ti, tt, iters=25)
         self.time = 0.0
         self.biotac.reset()
         self._q_prev = self.ctrl.q.copy()

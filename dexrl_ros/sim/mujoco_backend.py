@@ -43,7 +43,8 @@ class MujocoBackend(HandBackend):
         self._sites = np.array([m.site(f"{f}_tip").id for f in hs.FINGERS])
         self._tip_bodies = np.array([m.body(f"{f}_distal").id for f in hs.FINGERS])
         self._biotac_ids = [m.geom(f"{f}_biotac").id for f in hs.FINGERS]
-        self._biotac_geom = {g: i for i, g in enumerate(self._biotac_ids)}
+        self._finger_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
+        self._finger_of_geom[self._biotac_ids] = np.arange(4)
         self._obj_body = m.body("object").id
         self._obj_geom = m.geom("object").id
         self._obj_jnt = m.joint("object_free").id
@@ -51,7 +52,6 @@ class MujocoBackend(HandBackend):
         self._obj_dadr = m.jnt_dofadr[self._obj_jnt]
         self._size0 = m.geom_size[self._obj_geom].copy()
         self._shape = cfg["object"]["shape"]
-        self._force6 = np.zeros(6)
         self._renderer = None
         self._obs = None
         self.warnings = 0
@@ -82,33 +82,42 @@ class MujocoBackend(HandBackend):
 
     # --- sensing ------------------------------------------------------------------------
     def _contacts(self):
-        """Per-finger normal force (4,) and contact direction in the sensor frame (4, 3)."""
-        m, d = self.model, self.data
+        """Per-finger normal force (4,) and contact direction in the sensor frame (4, 3).
+
+        Normal force of contact i = efc_force at its first constraint row (elliptic cones: the
+        normal); the direction is the force-weighted mean of contact point - BioTac centre,
+        rotated into the distal link frame.
+        """
+        d = self.data
         force = np.zeros(4)
         dirs = np.zeros((4, 3))
         dirs[:, 0] = 1.0
+        n = d.ncon
+        if n == 0:
+            return force, dirs
+        fog = self._finger_of_geom
+        efc_force = d.efc_force
         acc = np.zeros((4, 3))
-        for i in range(d.ncon):
+        for i in range(n):
             c = d.contact[i]
-            f1 = self._biotac_geom.get(c.geom1)
-            f2 = self._biotac_geom.get(c.geom2)
-            if f1 is None and f2 is None:
+            a = fog[c.geom1]
+            b = fog[c.geom2]
+            if (a < 0 and b < 0) or c.efc_address < 0:
                 continue
-            mujoco.mj_contactForce(m, d, i, self._force6)
-            fn = abs(self._force6[0])
+            fn = abs(efc_force[c.efc_address])
             if fn <= 0.0:
                 continue
-            for f in (f1, f2):
-                if f is None:
-                    continue
-                force[f] += fn
-                acc[f] += fn * (c.pos - d.site_xpos[self._sites[f]])
+            pos = c.pos
+            for f in (a, b):
+                if f >= 0:
+                    force[f] += fn
+                    acc[f] += fn * (pos - d.site_xpos[self._sites[f]])
         for f in range(4):
             if force[f] > 0.0:
                 v = d.xmat[self._tip_bodies[f]].reshape(3, 3).T @ acc[f]
-                n = np.linalg.norm(v)
-                if n > 1e-12:
-                    dirs[f] = v / n
+                nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+                if nv > 1e-12:
+                    dirs[f] = v / nv
         return force, dirs
 
     def _make_obs(self):
