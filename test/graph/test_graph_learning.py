@@ -1,0 +1,92 @@
+"""End to end through the real graph: learning raises the reward; the learner resumes from its
+checkpoint after a crash; the executor keeps the last good policy while the learner is gone."""
+
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dexrl_msgs.msg import LearnerProgress, PolicyParams, TaskState
+from dexrl_ros.nodes import common
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from graph_util import NodeProcess, Probe  # noqa: E402
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in reversed(started):
+        p.stop()
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    pr = Probe(rclpy_context)
+    yield pr
+    pr.close()
+
+
+def graph(procs, env, tmp, learner_params, backend="kinematic"):
+    bags = tmp / "bags"
+    procs.append(NodeProcess("safety_monitor", env, tmp, "safety_monitor.yaml"))
+    procs.append(NodeProcess("hand_driver", env, tmp, "hand_driver.yaml", {"backend": backend, "seed": 1}))
+    procs.append(NodeProcess("sample_collector", env, tmp, "sample_collector.yaml",
+                             {"output_dir": str(bags), "run_name": "run"}))
+    learner = NodeProcess("learner", env, tmp, "learner.yaml", dict(learner_params))
+    procs.append(learner)
+    procs.append(NodeProcess("policy_executor", env, tmp, "policy_executor.yaml", {"seed": 2, "reset_seed": 5}))
+    return learner
+
+
+def test_three_iterations_raise_average_reward(procs, probe, ros_env, tmp_path):
+    states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+    progress = probe.subscribe(LearnerProgress, common.TOPIC_PROGRESS, common.QOS_EVENTS)
+    learner = graph(procs, ros_env, tmp_path, {
+        "samples_per_iteration": 1500, "max_iterations": 3, "seed": 0,
+        "checkpoint": str(tmp_path / "ck.npz"), "policy_out": str(tmp_path / "policy.json"),
+        "progress_csv": str(tmp_path / "progress.csv")})
+    probe.wait_for(lambda: not learner.alive(), 400, "the learner to converge after 3 iterations")
+    assert learner.proc.returncode == 0, learner.output()[-3000:]
+    assert [m.iteration for _, m in progress] == [1, 2, 3]
+    probe.wait_for(lambda: sum(m.policy_id.endswith("/it3") for _, m in states) >= 1500, 200,
+                   "samples under the learned policy")
+    rewards = defaultdict(list)
+    for _, m in states:
+        if not m.truncated:
+            rewards[m.policy_id.rsplit("/", 1)[-1]].append(m.reward)
+    r0, r3 = np.mean(rewards["it0"]), np.mean(rewards["it3"])
+    print(f"average reward per sample: random it0 {r0:.3f} ({len(rewards['it0'])}), it3 {r3:.3f} ({len(rewards['it3'])})")
+    assert r3 > r0 + 0.1, (r0, r3)
+    assert (tmp_path / "policy.json").is_file() and (tmp_path / "progress.csv").read_text().count("\n") == 4
+
+
+def test_learner_resumes_from_checkpoint_and_executor_keeps_policy(procs, probe, ros_env, tmp_path):
+    progress = probe.subscribe(LearnerProgress, common.TOPIC_PROGRESS, common.QOS_EVENTS)
+    policies = probe.subscribe(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
+    states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+    params = {"samples_per_iteration": 300, "max_iterations": 50, "checkpoint": str(tmp_path / "ck.npz"),
+              "progress_csv": str(tmp_path / "progress.csv"), "policy_out": ""}
+    learner = graph(procs, ros_env, tmp_path, params)
+    probe.wait_for(lambda: any(m.iteration >= 2 for _, m in progress), 300, "two iterations")
+    learner.kill()  # SIGKILL: no chance to write anything more
+    done = max(int(line.split(",")[0]) for line in (tmp_path / "progress.csv").read_text().splitlines()[1:])
+    probe.wait_for(lambda: policies[-1][1].iteration == done, 10, "the last policy")
+    last_policy = policies[-1][1].policy_id
+    probe.wait_for(lambda: states[-1][1].policy_id == last_policy, 10, "the executor on the last policy")
+    n = len(states)
+    probe.spin_for(2.0)  # the executor goes on with the last good policy
+    assert len(states) > n + 50
+    assert {m.policy_id for _, m in states[n:]} == {last_policy}
+    restarted = NodeProcess("learner", ros_env, tmp_path, "learner.yaml", params)
+    procs.append(restarted)
+    probe.wait_for(lambda: f"resumed from {tmp_path / 'ck.npz'}: iteration {done}," in restarted.output(), 60,
+                   "the resume message")
+    k = len(progress)
+    probe.wait_for(lambda: len(progress) > k, 300, "the next iteration after the restart")
+    assert progress[k][1].iteration == done + 1, "continues at the right iteration, not from scratch"
+    assert progress[k][1].samples > progress[k - 1][1].samples
