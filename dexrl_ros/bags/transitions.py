@@ -90,6 +90,21 @@ class Transitions:
             out.warnings.extend(w for w in p.warnings if w not in out.warnings)
         return out
 
+    def by_episode(self):
+        """[(episode_id, Transitions)] in order -- to feed a multi-episode bag (e.g. one made by
+        ``ros2 bag record``) to the learner episode by episode."""
+        out = []
+        if len(self) == 0:
+            return out
+        ids = self.episode_ids
+        starts = [0] + [i for i in range(1, len(ids)) if ids[i] != ids[i - 1]] + [len(ids)]
+        for a, b in zip(starts[:-1], starts[1:]):
+            part = Transitions(*(getattr(self, k)[a:b] for k in
+                                 ("s", "a", "r", "s_next", "a_next", "terminal", "policy_ids", "episode_ids", "steps")))
+            part.episodes = [e for e in self.episodes if e.episode_id == int(ids[a])][:1]
+            out.append((int(ids[a]), part))
+        return out
+
     def arrays(self):
         """(s, a, r, s_next, a_next, terminal)."""
         return self.s, self.a, self.r, self.s_next, self.a_next, self.terminal

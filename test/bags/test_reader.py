@@ -159,3 +159,12 @@ def test_no_bag_is_a_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "nothing: no such file or folder" in err
     assert "junk.mcap: not a readable MCAP file (InvalidMagic" in err and "Traceback" not in err
+
+
+def test_bag_plot(tmp_path, capsys):
+    out = tmp_path / "ep1.png"
+    assert dexrl(["bag", "plot", str(REFERENCE), "--episode", "1", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+    assert dexrl(["bag", "plot", str(REFERENCE), "--episode", "7", "--out", str(tmp_path / "x.png")]) == 1
+    assert "no episode 7 found" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()

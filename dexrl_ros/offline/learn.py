@@ -1,0 +1,142 @@
+"""``dexrl learn --bags PATH [PATH ...]``: policy iteration on recorded episodes.
+
+The same code path as the live learner node: :func:`dexrl_ros.training.bag_episodes` reads each
+episode bag with :func:`dexrl_ros.bags.transitions.transitions_from_bag` (task-state topic, or
+the raw topics when it is missing), and :class:`dexrl_ros.training.LearnerSession` adds the
+episodes whole, in bag order, running one LSTD + AC-REPS step whenever ``samples_per_iteration``
+new samples are in -- so the collector's bags of a live run, learned offline with the same
+settings, give the live learner's policy. Stops when converged (tr(Sigma) below the tolerance or
+the iteration cap) or when the data is used up. Writes the learner's checkpoint format (and
+optionally the policy as JSON), prints one progress line per iteration, and can publish the
+final policy to a running executor (``--publish``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def register(subparsers):
+    p = subparsers.add_parser("learn", help="policy iteration (LSTD + AC-REPS) on recorded episode bags")
+    p.add_argument("--bags", nargs="+", required=True, metavar="PATH",
+                   help="episode bags, run folders, .mcap or .db3 files (MCAP or sqlite3 storage)")
+    p.add_argument("--config", default=None, help="learning.yaml (default: the package's config/learning.yaml)")
+    p.add_argument("--section", default="stabilisation", help="section of learning.yaml (default stabilisation)")
+    p.add_argument("--samples-per-iteration", type=int, default=0, help="0: the section's value")
+    p.add_argument("--max-iterations", type=int, default=0, help="iteration cap (0: the section's max_iterations)")
+    p.add_argument("--seed", type=int, default=0, help="learner seed (as the learner node's 'seed')")
+    p.add_argument("--run-id", default="offline", help="prefix of the policy ids")
+    p.add_argument("--checkpoint", default="learner_checkpoint.npz", help="checkpoint written after every iteration")
+    p.add_argument("--policy-out", default="", help="also write the final policy as JSON here")
+    p.add_argument("--task-state-topic", default="task_state")
+    p.add_argument("--publish", action="store_true",
+                   help="publish the final policy on 'policy' (transient_local) for a running executor")
+    p.add_argument("--publish-wait", type=float, default=5.0, help="seconds to wait for a subscriber when publishing")
+    p.set_defaults(func=cmd_learn)
+
+
+def _line(r):
+    return (f"iteration {r['iteration']:3d}  samples {r['n_samples']:7d}  avg reward {r['average_reward']:9.4f}  "
+            f"lambda {r['lam']:.2e}  KL {r['kl']:.4f}  tr(Sigma) {r['trace_sigma']:.3e}  {r['time_s']:.2f} s"
+            + ("  converged" if r["converged"] else ""))
+
+
+def cmd_learn(args):
+    from dexrl_ros import training
+    from dexrl_ros.bags.reader import BagError, Report
+
+    if args.samples_per_iteration < 0 or args.max_iterations < 0:
+        print("error: --samples-per-iteration and --max-iterations must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        cfg, spi, _ = training.learner_settings(args.config, args.section)
+    except (ValueError, OSError) as exc:
+        print(f"error: learning config: {exc}", file=sys.stderr)
+        return 2
+    cfg = dict(cfg, seed=args.seed)
+    if args.max_iterations:
+        cfg["max_iterations"] = args.max_iterations
+    spi = args.samples_per_iteration or spi
+    session = training.LearnerSession(cfg, spi, args.run_id)
+    report = Report()
+    episodes = samples = 0
+    t_start = time.perf_counter()
+    read_any = False
+    for path in args.bags:
+        try:
+            for key, trans, t in training.bag_episodes(path, report):
+                read_any = True
+                # a collector bag holds one episode: fed exactly as the live learner does; a bag
+                # holding several (ros2 bag record) is fed episode by episode
+                parts = t.by_episode()
+                feed = [(key, trans)] if len(parts) <= 1 else [
+                    (f"{key}#episode={eid}", dict(zip(training.TRANSITION_KEYS, p.arrays()))) for eid, p in parts]
+                episodes += max(1, len(parts)) if len(t) else 0
+                samples += len(t)
+                for k, tr in feed:
+                    t0 = time.perf_counter()
+                    for r, _policy in session.add_episode(k, tr):
+                        session.save(args.checkpoint)
+                        r["time_s"] = time.perf_counter() - t0
+                        print(_line(r), flush=True)
+                    if session.converged:
+                        break
+                if session.converged:
+                    break
+        except BagError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+        if session.converged:
+            break
+    for w in report.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if report.dropped:
+        print("dropped samples: " + ", ".join(f"{k} {v}" for k, v in sorted(report.dropped.items())), file=sys.stderr)
+    if not read_any:
+        print("error: no readable episode bags in " + " ".join(args.bags), file=sys.stderr)
+        return 1
+    session.save(args.checkpoint)
+    pol = session.policy
+    state = ("converged" if session.converged else
+             f"data used up ({session.n_pending} sample(s) left over, fewer than samples_per_iteration {spi})")
+    print(f"{episodes} episode(s), {samples} samples, {session.iteration} iteration(s) in "
+          f"{time.perf_counter() - t_start:.1f} s: {state}; policy {pol.policy_id}, tr(Sigma) {pol.trace_sigma():.3e}")
+    print(f"checkpoint: {args.checkpoint}")
+    if args.policy_out:
+        out = Path(args.policy_out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name("." + out.name + ".tmp")
+        tmp.write_text(json.dumps(pol.to_dict()))
+        tmp.replace(out)
+        print(f"policy: {out}")
+    if args.publish:
+        return _publish(pol, args.publish_wait)
+    return 0
+
+
+def _publish(policy, wait_s):
+    import rclpy
+
+    from dexrl_msgs.msg import PolicyParams
+    from dexrl_ros.nodes.common import QOS_LATCHED, TOPIC_POLICY
+    from dexrl_ros.nodes.convert import policy_to_msg
+
+    rclpy.init(args=[])
+    try:
+        node = rclpy.create_node("dexrl_learn_publisher")
+        pub = node.create_publisher(PolicyParams, TOPIC_POLICY, QOS_LATCHED)
+        pub.publish(policy_to_msg(policy.to_dict(), node.get_clock().now().to_msg()))
+        deadline = time.monotonic() + wait_s
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        n = pub.get_subscription_count()
+        end = time.monotonic() + 1.0  # transient_local: let matched readers fetch it
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        print(f"published {policy.policy_id} on {pub.topic_name} ({n} subscriber(s))")
+        node.destroy_node()
+        return 0 if n else 1
+    finally:
+        rclpy.try_shutdown()
