@@ -10,8 +10,8 @@ toy_lstd_data_size:
   action_upper: [0.2]
   state_grid: [5, 5]               # feature grid 5 x 5 x 5 (x, x_d, a) -> D = 125
   action_grid: [5]
-  bandwidth: 0.5                   # relative bandwidth b: not in the thesis (our choice)
-  bandwidth_reading: variance      # eq 2.6 as written (sigma^2 = spacing * b)
+  bandwidth: 1.0                   # relative bandwidth b: not in the thesis (our choice: sigma = 1 spacing)
+  bandwidth_reading: std           # eq 2.6 read as sigma = spacing * b (reproduces better, docs/learning.md)
   gamma: 0.7
   steps_per_episode: 10
   validation_size: 100000          # |D_val| = 10^5
@@ -34,7 +34,7 @@ toy_policy_iteration:
     state_grid: [3, 3]             # feature grid 3 x 3 x 3 -> D = 27
     action_grid: [3]
     bandwidth: 3.0
-    bandwidth_reading: variance
+    bandwidth_reading: std         # eq 2.6 as sigma (see docs/learning.md); "variance" = as written
     gamma: 0.7
     kl_bound: 0.1                  # epsilon (REPS)
     regularisation: fixed          # "LSTD is used without regularisation"
@@ -61,7 +61,7 @@ stabilisation:
     state_grid: [5, 5, 3]          # 75 state features
     action_grid: [3, 3]            # x 9 action features -> D = 675
     bandwidth: 3.0
-    bandwidth_reading: variance
+    bandwidth_reading: std         # eq 2.6 as sigma (see docs/learning.md); "variance" = as written
     gamma: 0.7
     kl_bound: 0.1
     regularisation: search

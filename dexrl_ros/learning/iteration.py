@@ -70,7 +70,12 @@ class PolicyIteration:
 
     @property
     def n_pending(self):
-        """Samples kept for the next AC-REPS step (since the last iterate() or the window, bounded)."""
+        """Samples added since the last iterate() (all of them count, even beyond the AC-REPS cap)."""
+        return int(self._reward_count)
+
+    @property
+    def n_reps_samples(self):
+        """Samples kept for the next AC-REPS step (bounded by reps_max_samples)."""
         return 0 if self._batch["r"] is None else int(self._batch["r"].size)
 
     def _check_samples(self, s, a, r, s_next, a_next, terminal):
@@ -126,7 +131,7 @@ class PolicyIteration:
         average_reward (of the samples added since the last iterate), lam, kl, eta, trace_sigma,
         time_s, converged.
         """
-        if self._reward_count == 0:
+        if self.n_pending == 0:
             raise ValueError("samples: no new samples since the last iterate(); call add_samples first")
         cfg = self.config
         t0 = time.perf_counter()

@@ -71,7 +71,7 @@ def test_report_fields_and_reps_window_is_bounded():
     pi = PolicyIteration(toy_cfg(reps_max_samples=20, regularisation="search"))
     b = toy_batches(2, 1, episodes=10)[0]  # 50 samples
     pi.add_samples(**b)
-    assert pi.n_pending == 20 and pi.n_samples == 50
+    assert pi.n_reps_samples == 20 and pi.n_pending == 50 and pi.n_samples == 50
     report, policy = pi.iterate()
     for key in ("iteration", "n_samples", "n_batch", "average_reward", "lam", "kl", "eta", "trace_sigma",
                 "time_s", "converged"):
