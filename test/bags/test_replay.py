@@ -101,3 +101,48 @@ def test_replay_as_fast_as_possible_and_bad_bag(ros_env, tmp_path):
     bad = subprocess.run([str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "-p", f"bag:={tmp_path}/missing"],
                          env=ros_env, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "missing: no such file or folder" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_replay_over_pressure_episode_trips_safety_monitor(rclpy_context, ros_env):
+    """The reference bag's episode 0 ends in over-pressure (pdc 2400 > 2280): replayed into the
+    real safety monitor, the monitor latches an over-pressure stop."""
+    from dexrl_msgs.msg import SafetyStatus
+
+    from dexrl_ros.nodes.common import QOS_LATCHED
+
+    node = Node("replay_safety_listener", context=rclpy_context)
+    got = []
+    node.create_subscription(SafetyStatus, "/safety/status", got.append, QOS_LATCHED)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    monitor = subprocess.Popen([str(ROOT / ".venv/bin/safety_monitor"), "--ros-args", "--params-file",
+                                str(ROOT / "config/safety_monitor.yaml"), "-p", "check_joint_limits:=false"],
+                               env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    replay = None
+    try:
+        deadline = time.monotonic() + 30
+        while not got and time.monotonic() < deadline and monitor.poll() is None:
+            executor.spin_once(timeout_sec=0.05)  # the monitor's first status: it is up
+        assert got and not got[-1].stopped
+        replay = subprocess.Popen(
+            [str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "-p",
+             f"bag:={ROOT / 'test/data/reference_run/episode_000000'}", "-p", "topics:=/tactile,/fingertips",
+             "-p", "wait_for_subscribers:=1"],
+            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 30
+        while not any(m.stopped for m in got) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        replay_out = replay.communicate(timeout=30)[0]
+    finally:
+        for p in (replay, monitor):
+            if p is not None and p.poll() is None:
+                p.terminate()
+        mon_out = monitor.communicate(timeout=20)[0]
+        executor.shutdown()
+        node.destroy_node()
+    stops = [m for m in got if m.stopped]
+    assert stops, f"{replay_out}\n{mon_out}"
+    first = stops[0]
+    assert first.reason == SafetyStatus.REASON_OVER_PRESSURE, (first, mon_out)
+    assert first.value == 2400.0 or first.value > 2280.0
+    assert replay.returncode == 0, replay_out
