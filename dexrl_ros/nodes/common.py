@@ -233,7 +233,7 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
     code = 0
     try:
         node = node_factory()
-        executor = executor_factory() if executor_factory else SingleThreadedExecutor()
+        executor = executor_factory() if executor_factory else _default_executor()
         executor.add_node(node)
         while rclpy.ok() and not stop["now"] and not getattr(node, "shutdown_requested", False):
             executor.spin_once(timeout_sec=0.1)
@@ -259,3 +259,18 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
 def _first_line(exc) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _default_executor():
+    """rclpy's EventsExecutor (Jazzy, experimental) unless DEXRL_EXECUTOR=single: it wakes on each
+    event instead of rebuilding a wait set per spin, which more than halves the per-message
+    overhead of these single-threaded nodes (see benchmarks/bench_graph.py)."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get("DEXRL_EXECUTOR", "events") == "single":
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
