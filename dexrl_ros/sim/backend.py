@@ -122,6 +122,29 @@ class PinchController:
         inc = max(0.0, min(step, max_gap - dz))
         return self.apply((0.0, inc), exact=exact)
 
+    #: share of a dz change (vs the nominal pinch) taken by the thumb for narrower / wider objects
+    THUMB_SHARE_NARROW = 0.2
+    THUMB_SHARE_WIDE = 0.6
+
+    def reset_targets(self, dx, dz, jitter=(0.0, 0.0)):
+        """Tip targets for a reset with relative vector (dx, dz) near the nominal pinch.
+
+        The thumb tip moves by a share of the change of dz against the nominal pinch (0.2 for
+        narrower, 0.6 for wider objects; the index takes the rest): the thumb has the smaller
+        reach upwards and the index the smaller reach forwards, so 15-45 mm objects stay
+        reachable at dx in +-10 mm. ``jitter`` shifts both tips in x and z.
+        """
+        q0 = hand_spec.nominal_posture()
+        tt0 = self.thumb.fk(q0[12:16])
+        dz0 = self.index.fk(q0[0:4])[2] - tt0[2]
+        shift = dz - dz0
+        share = self.THUMB_SHARE_NARROW if shift < 0 else self.THUMB_SHARE_WIDE
+        tt = tt0 + np.array([jitter[0], 0.0, jitter[1] - share * shift])
+        tt[1] = 0.5 * hand_spec.FINGER_SPACING
+        ti = tt + np.array([dx, 0.0, dz])
+        ti[1] = hand_spec.FINGER_Y["index"]
+        return ti, tt
+
     def pinch_targets(self, center, dx, dz):
         """Tip targets for a relative vector (dx, dz) around a pinch centre (3,)."""
         half = 0.5 * np.array([dx, 0.0, dz])

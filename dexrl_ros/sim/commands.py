@@ -3,8 +3,10 @@
 - ``dexrl sim render [--out PNG] [--width W --height H] [--camera oblique|side] [--seed N]
   [--config YAML]``: offscreen MuJoCo picture of the hand pinching the object (set
   ``MUJOCO_GL=egl``, or ``osmesa``, on a machine without a display; EGL is the default here).
-- ``dexrl sim trace [--backend mujoco|kinematic] [--seed N] [--out PNG] [--policy random|hold]
+- ``dexrl sim trace [--backend mujoco|kinematic] [--seed N] [--out PNG] [--policy random|hold|pcontrol]
   [--config YAML]``: run one episode and plot pressure, distance and actions over time.
+- ``dexrl sim widths [--backend ...] [--policy pcontrol|random|hold] [--episodes N]
+  [--widths 20,25,...]``: one fixed policy on several object widths (returns, end reasons).
 """
 
 import os
@@ -26,9 +28,18 @@ def register(subparsers):
     t.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="docs/img/sim_trace.png", help="output PNG path")
-    t.add_argument("--policy", default="random", choices=("random", "hold"), help="random actions or zero actions")
+    t.add_argument("--policy", default="random", choices=("random", "hold", "pcontrol"),
+                   help="random actions, zero actions, or a simple proportional stabiliser")
     t.add_argument("--config", default=None)
     t.set_defaults(func=cmd_trace)
+    wd = sub.add_parser("widths", help="one fixed policy on several object widths: returns and end reasons")
+    wd.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
+    wd.add_argument("--policy", default="pcontrol", choices=("random", "hold", "pcontrol"))
+    wd.add_argument("--episodes", type=int, default=20)
+    wd.add_argument("--widths", default="20,25,30,35,40,45", help="comma-separated widths in mm")
+    wd.add_argument("--seed", type=int, default=0)
+    wd.add_argument("--config", default=None)
+    wd.set_defaults(func=cmd_widths)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -55,6 +66,25 @@ def cmd_render(args):
         )
         return 1
     print(f"wrote {args.out} ({info})")
+    return 0
+
+
+def cmd_widths(args):
+    from .render import width_sweep
+
+    try:
+        widths = [float(x) / 1000.0 for x in args.widths.split(",") if x.strip()]
+        rows = width_sweep(args.backend, widths, args.episodes, args.policy, args.config, args.seed)
+    except ValueError as exc:
+        print(f"dexrl sim widths: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.backend} backend, policy {args.policy}, {args.episodes} episodes per width")
+    print("width_mm  mean_return  mean_steps  final_avg_p  final_|dx-dx_d|_mm  ends")
+    for r in rows:
+        print(
+            f"{r['width_mm']:8.1f}  {r['mean_return']:11.2f}  {r['mean_steps']:10.1f}  {r['final_avg_p']:11.1f}  "
+            f"{r['final_abs_dx_err_mm']:18.2f}  {r['ends']}"
+        )
     return 0
 
 

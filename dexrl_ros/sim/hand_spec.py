@@ -252,7 +252,7 @@ def _finger_chain(name, y, first_joint):
 # the palm (THUMB_BASE_POS, THUMB_BASE_ROT) is computed below from the nominal pinch posture.
 THUMB_AXES = ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
 #: nominal joint postures of the pinch (middle of the useful ranges)
-INDEX_PINCH_Q = np.array([0.0, 0.75, 0.5, 0.32])
+INDEX_PINCH_Q = np.array([0.0, 0.3, 0.75, 0.52])
 THUMB_PINCH_Q = np.array([0.9, 0.4, 0.4, 0.4])
 THUMB_TILT = 1.0  # rad, see _thumb_base_pose
 #: ring finger parked slightly flexed, away from the object
@@ -275,7 +275,8 @@ def _local_thumb_chain():
 def _thumb_base_pose():
     """Place the thumb so that at THUMB_PINCH_Q its tip is PINCH_GAP below the index tip.
 
-    At the nominal pinch the index distal link is horizontal (pointing +x, pad facing -z); the
+    At the nominal pinch (index curled to ~87 % of its reach, so that it can still move both ways)
+    the index distal link is horizontal (pointing +x, pad facing -z); the
     thumb comes from below the palm, its distal long axis tilted THUMB_TILT rad from +x towards
     +z, pad normal perpendicular to it (so the thumb touches the object with the rounded front of
     its BioTac, as an Allegro thumb does in a pinch). The thumb tip is placed midway between the
@@ -334,15 +335,6 @@ def joint_ranges():
 def nominal_posture():
     """(16,) joint angles of the nominal pinch (middle mimics index, ring parked)."""
     return np.concatenate([INDEX_PINCH_Q, INDEX_PINCH_Q, RING_PARK_Q, THUMB_PINCH_Q])
-
-
-def open_posture():
-    """(16,) safe open posture used to loosen the grip (e-stop / reset)."""
-    q = nominal_posture().copy()
-    q[1:4] -= 0.35
-    q[5:8] -= 0.35
-    q[13:16] = [0.3, 0.1, 0.1]
-    return np.clip(q, joint_ranges()[:, 0], joint_ranges()[:, 1])
 
 
 def mat_to_quat(R):

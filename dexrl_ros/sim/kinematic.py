@@ -122,8 +122,7 @@ class KinematicBackend(HandBackend):
         jitter = rng.uniform(-0.002, 0.002, size=2)
         d = self.object_width + CONTACT_OFFSET - self._compression_for_pressure(p0)
         dz0 = math.sqrt(max(d * d - dx0 * dx0, 1e-8))
-        center = self.center + np.array([jitter[0], 0.0, jitter[1]])
-        ti, tt = self.ctrl.pinch_targets(center, dx0, dz0)
+        ti, tt = self.ctrl.reset_targets(dx0, dz0, jitter)
         self.ctrl.set_posture(hand_spec.nominal_posture())
         self.ctrl.solve(ti, tt, iters=25)
         self.time = 0.0

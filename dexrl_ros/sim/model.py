@@ -147,6 +147,8 @@ def model_xml(cfg, object_width=None):
     <geom name="floor" type="plane" pos="0.2 0 0" zaxis="-1 0 0" size="0.5 0.5 0.01" material="floor" contype="0" conaffinity="0"/>
     <body name="palm">
       <geom name="palm_geom" type="box" pos="-0.0093 0 -0.0475" size="0.0204 0.0565 0.0475" rgba="0.2 0.2 0.22 1"/>
+      <geom name="thumb_mount" type="capsule" fromto="-0.012 0.03 -0.035 {_f(hs.THUMB_BASE_POS)}" size="0.011"
+            contype="0" conaffinity="0" rgba="0.2 0.2 0.22 1"/>
       {''.join(parts)}
     </body>
     <body name="object" pos="0.1 0.0218 0.045">

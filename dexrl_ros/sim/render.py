@@ -33,6 +33,23 @@ def render_png(path, width=640, height=480, camera="side", seed=0, config=None):
     return f"width {obs.object_width * 1000:.1f} mm, pressure index {p[0]:.0f} thumb {p[3]:.0f} ring {p[2]:.0f} counts"
 
 
+def _policy_action(policy, info, cfg, rng):
+    """Action of the demo policies: 'random' (uniform), 'hold' (zero) or 'pcontrol' (a simple
+    proportional stabiliser on the raw state: move dx towards dx_d, open/close dz against p~)."""
+    b = cfg["task"]["action_bound"]
+    if policy == "random":
+        return rng.uniform(-b, b, size=2)
+    if policy == "hold":
+        return np.zeros(2)
+    if policy == "pcontrol":
+        dx, pt, dxd = info["raw_state"]
+        scale = cfg["task"]["action_scale"]
+        a1 = -0.3 * (dx - dxd) / scale
+        a2 = 0.15 * pt
+        return np.clip([a1, a2], -b, b)
+    raise ValueError(f"unknown policy {policy!r}: one of random, hold, pcontrol")
+
+
 def run_episode(backend="kinematic", seed=0, policy="random", config=None, steps=None):
     """One episode through the env; returns a dict of per-step arrays and the end reason."""
     from .env import PinchStabilizeEnv
@@ -62,7 +79,7 @@ def run_episode(backend="kinematic", seed=0, policy="random", config=None, steps
         n = env.episode_steps if steps is None else steps
         b = env.cfg["task"]["action_bound"]
         for _ in range(n):
-            a = rng.uniform(-b, b, size=2) if policy == "random" else np.zeros(2)
+            a = _policy_action(policy, info, cfg=env.cfg, rng=rng)
             _, r, term, trunc, info = env.step(a)
             add(info, a, r)
             if term:
@@ -120,3 +137,45 @@ def trace_png(path, backend="kinematic", seed=0, policy="random", config=None):
     plt.close(fig)
     ret = float(np.nansum(ep["reward"]))
     return f"{len(t) - 1} steps, end {ep['reason']}, return {ret:.2f}"
+
+
+def width_sweep(backend="mujoco", widths=(0.02, 0.025, 0.03, 0.035, 0.04, 0.045), episodes=20, policy="pcontrol", config=None, seed=0):
+    """Does one fixed policy fit various object widths? Per width: mean return, mean episode
+    length and end reasons of ``episodes`` episodes (seeds seed .. seed+episodes-1)."""
+    from .env import PinchStabilizeEnv
+
+    env = PinchStabilizeEnv(backend=backend, config=config)
+    rows = []
+    try:
+        for w in widths:
+            rets, lens, ends, final_p, final_e = [], [], {}, [], []
+            for ep in range(episodes):
+                rng = np.random.default_rng(seed + ep)
+                _, info = env.reset(seed=seed + ep, options={"object_width": w})
+                ret, n, end = 0.0, 0, "truncated"
+                while True:
+                    a = _policy_action(policy, info, cfg=env.cfg, rng=rng)
+                    _, r, term, trunc, info = env.step(a)
+                    ret += r
+                    n += 1
+                    if term or trunc:
+                        end = info["reason"] if term else "truncated"
+                        break
+                rets.append(ret)
+                lens.append(n)
+                ends[end] = ends.get(end, 0) + 1
+                final_p.append(info["avg_pressure"])
+                final_e.append(abs(info["dx"] - info["dx_desired"]))
+            rows.append(
+                {
+                    "width_mm": round(1000 * w, 1),
+                    "mean_return": float(np.mean(rets)),
+                    "mean_steps": float(np.mean(lens)),
+                    "ends": ends,
+                    "final_avg_p": float(np.mean(final_p)),
+                    "final_abs_dx_err_mm": float(1000 * np.mean(final_e)),
+                }
+            )
+    finally:
+        env.close()
+    return rows
