@@ -233,13 +233,32 @@ def _build(rows, source, eid, dropped, warnings, info):
     return t
 
 
+_FIELDS = ("episode_id", "step", "state", "action", "reward", "terminal", "truncated", "reason", "reason_text",
+           "policy_id")
+
+
 def transitions_from_task_states(task_states, source="", complete_only=False):
     """Transitions of any number of episodes: TaskStates grouped by episode_id (episodes in the
-    order of their first message)."""
+    order of their first message). Messages lacking TaskState fields (a different definition
+    under the same name) are dropped as ``malformed``."""
+    task_states = list(task_states)
     groups = collections.OrderedDict()
+    malformed = 0
     for m in task_states:
-        groups.setdefault(int(m.episode_id), []).append(m)
-    return Transitions.concat(episode_transitions(g, source, complete_only) for g in groups.values())
+        if not all(hasattr(m, f) for f in _FIELDS):
+            malformed += 1
+            continue
+        try:
+            groups.setdefault(int(m.episode_id), []).append(m)
+        except (TypeError, ValueError):
+            malformed += 1
+    out = Transitions.concat(episode_transitions(g, source, complete_only) for g in groups.values())
+    if malformed:
+        out.dropped["malformed"] += malformed
+        missing = [f for f in _FIELDS if not hasattr(task_states[0], f)]
+        out.warnings.append(f"{source or 'task states'}: {malformed} task state(s) without the TaskState fields "
+                            f"({', '.join(missing) or 'bad values'}) dropped")
+    return out
 
 
 def match_topic(topics, name):

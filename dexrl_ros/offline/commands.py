@@ -18,23 +18,39 @@ def register(subparsers):
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.add_argument("--task-state-topic", default="task_state")
     info.add_argument("--safety-topic", default="safety/status")
-    info.set_defaults(func=cmd_info)
+    info.set_defaults(func=_guard(cmd_info))
     plot = bag_sub.add_parser("plot", help="PNG of pressure, dx and actions over time for an episode")
     plot.add_argument("path", help="bag folder, run folder, .mcap or .db3")
     plot.add_argument("--episode", type=int, default=None, help="episode id (default: the first)")
     plot.add_argument("--out", required=True, help="output PNG")
-    plot.set_defaults(func=cmd_plot)
+    plot.set_defaults(func=_guard(cmd_plot))
     bag.set_defaults(func=lambda args: (bag.print_help(), 2)[1])
     try:
         from dexrl_ros.offline import learn
     except ImportError:
         return
-    learn.register(subparsers)
+    learn.register(subparsers, _guard)
 
 
 def _fail(exc):
     print(f"error: {exc}", file=sys.stderr)
     return 1
+
+
+def _guard(func):
+    """No tracebacks for users: an unexpected error becomes one line (and exit 1)."""
+
+    def run(args):
+        try:
+            return func(args)
+        except KeyboardInterrupt:
+            return 130
+        except Exception as exc:  # a bug or an unforeseen kind of bad data
+            print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
+
+    run.__name__ = func.__name__
+    return run
 
 
 def cmd_info(args):

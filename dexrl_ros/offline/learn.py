@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 
-def register(subparsers):
+def register(subparsers, guard=lambda f: f):
     p = subparsers.add_parser("learn", help="policy iteration (LSTD + AC-REPS) on recorded episode bags")
     p.add_argument("--bags", nargs="+", required=True, metavar="PATH",
                    help="episode bags, run folders, .mcap or .db3 files (MCAP or sqlite3 storage)")
@@ -35,7 +35,7 @@ def register(subparsers):
     p.add_argument("--publish", action="store_true",
                    help="publish the final policy on 'policy' (transient_local) for a running executor")
     p.add_argument("--publish-wait", type=float, default=5.0, help="seconds to wait for a subscriber when publishing")
-    p.set_defaults(func=cmd_learn)
+    p.set_defaults(func=guard(cmd_learn))
 
 
 def _line(r):

@@ -173,7 +173,7 @@ def write_plain_mcap(path, messages, topics=None, chunk_size=4096, extra_schemas
 
     from dexrl_ros.bags.types import msgdef
 
-    topics = dict(topics or TOPICS)
+    topics = dict(TOPICS if topics is None else topics)
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         w.start(profile="ros2", library="synth")
