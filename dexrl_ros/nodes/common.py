@@ -235,8 +235,10 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
         node = node_factory()
         executor = executor_factory() if executor_factory else _default_executor()
         executor.add_node(node)
+        profiler = _profiler_start()
         while rclpy.ok() and not stop["now"] and not getattr(node, "shutdown_requested", False):
             executor.spin_once(timeout_sec=0.1)
+        _profiler_stop(profiler, node.get_name())
         code = int(getattr(node, "exit_code", 0))
         linger = time.monotonic() + 0.5  # let the last messages and service replies go out
         while rclpy.ok() and not stop["now"] and time.monotonic() < linger:
@@ -259,6 +261,30 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
 def _first_line(exc) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _profiler_start():
+    """DEXRL_PROFILE=<folder>: profile the spin loop with cProfile (a developer aid)."""
+    import os
+
+    if not os.environ.get("DEXRL_PROFILE"):
+        return None
+    import cProfile
+
+    prof = cProfile.Profile()
+    prof.enable()
+    return prof
+
+
+def _profiler_stop(prof, name):
+    import os
+
+    if prof is None:
+        return
+    prof.disable()
+    folder = os.environ["DEXRL_PROFILE"]
+    os.makedirs(folder, exist_ok=True)
+    prof.dump_stats(os.path.join(folder, f"{name}.{os.getpid()}.prof"))
 
 
 def _default_executor():
