@@ -108,6 +108,17 @@ class Chain:
         self._rot = [None if np.allclose(r, np.eye(3)) else tuple(float(v) for v in r.ravel()) for r in self.rot]
         self._axes = [tuple(float(v) for v in a) for a in self.axes]
         self._tip = tuple(float(v) for v in self.tip)
+        # joint axes along a coordinate axis (all of the Allegro's) use a cheaper rotation product
+        self._axis_kind = []
+        self._axis_sign = []
+        for a in self._axes:
+            nz = [j for j in range(3) if abs(a[j]) > 1e-12]
+            if len(nz) == 1 and abs(abs(a[nz[0]]) - 1.0) < 1e-12:
+                self._axis_kind.append(nz[0])
+                self._axis_sign.append(1.0 if a[nz[0]] > 0 else -1.0)
+            else:
+                self._axis_kind.append(-1)
+                self._axis_sign.append(1.0)
         self._lo = [float(v) for v in self.ranges[:, 0]]
         self._hi = [float(v) for v in self.ranges[:, 1]]
 
@@ -140,7 +151,11 @@ class Chain:
                     (R[0] * ax + R[1] * ay + R[2] * az, R[3] * ax + R[4] * ay + R[5] * az, R[6] * ax + R[7] * ay + R[8] * az)
                 )
                 points.append((px, py, pz))
-            R = _mul(R, _rot_tuple(ax, ay, az, float(q[i])))
+            k = self._axis_kind[i]
+            if k < 0:
+                R = _mul(R, _rot_tuple(ax, ay, az, float(q[i])))
+            else:
+                R = _mul_axis(R, k, self._axis_sign[i] * float(q[i]))
         tx, ty, tz = self._tip
         tip = (
             px + R[0] * tx + R[1] * ty + R[2] * tz,
@@ -214,6 +229,17 @@ def _mul(A, B):
         a6 * b1 + a7 * b4 + a8 * b7,
         a6 * b2 + a7 * b5 + a8 * b8,
     )
+
+
+def _mul_axis(R, kind, angle):
+    """R @ Rot(e_kind, angle) for a coordinate axis e_kind (0: x, 1: y, 2: z)."""
+    c, s = math.cos(angle), math.sin(angle)
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    if kind == 1:
+        return (c * r0 - s * r2, r1, s * r0 + c * r2, c * r3 - s * r5, r4, s * r3 + c * r5, c * r6 - s * r8, r7, s * r6 + c * r8)
+    if kind == 0:
+        return (r0, c * r1 + s * r2, -s * r1 + c * r2, r3, c * r4 + s * r5, -s * r4 + c * r5, r6, c * r7 + s * r8, -s * r7 + c * r8)
+    return (c * r0 + s * r1, -s * r0 + c * r1, r2, c * r3 + s * r4, -s * r3 + c * r4, r5, c * r6 + s * r7, -s * r6 + c * r7, r8)
 
 
 def _rot_tuple(x, y, z, angle):

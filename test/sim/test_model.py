@@ -76,3 +76,31 @@ def test_numpy_kinematics_equal_mujoco(model):
         mujoco.mj_kinematics(model, d)
         for chain, f in zip(chains, hs.FINGERS):
             np.testing.assert_allclose(d.site(f"{f}_tip").xpos, chain.fk(q[list(chain.joint_ids)]), atol=1e-7)
+
+
+def test_analytic_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    r = hs.joint_ranges()
+    for chain in hs.build_chains():
+        ids = list(chain.joint_ids)
+        q = rng.uniform(r[ids, 0] + 0.05, r[ids, 1] - 0.05)
+        _, J, _ = chain.fk_jac(q)
+        Jn = np.zeros((3, 4))
+        for i in range(4):
+            dq = np.zeros(4)
+            dq[i] = 1e-6
+            Jn[:, i] = (chain.fk(q + dq) - chain.fk(q - dq)) / 2e-6
+        np.testing.assert_allclose(J, Jn, atol=1e-8)
+
+
+def test_dls_ik_reaches_reachable_targets():
+    rng = np.random.default_rng(2)
+    r = hs.joint_ranges()
+    for chain in hs.build_chains():
+        ids = list(chain.joint_ids)
+        for _ in range(5):
+            q_goal = rng.uniform(r[ids, 0] + 0.1, r[ids, 1] - 0.1)
+            target = chain.fk(q_goal)
+            q = chain.ik(q_goal + rng.normal(0, 0.05, 4), target, iters=100)
+            assert np.all(q >= r[ids, 0]) and np.all(q <= r[ids, 1])
+            np.testing.assert_allclose(chain.fk(q), target, atol=2e-4)
