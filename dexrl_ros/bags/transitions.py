@@ -24,7 +24,6 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 

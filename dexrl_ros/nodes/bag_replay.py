@@ -92,8 +92,6 @@ class Replay(Node):
         if not self.pubs:
             raise ParameterError(f"parameter 'bag': nothing to play in {self.p['bag']}")
         self.bag_paths = [b.path for b in bags]
-        self._open_bags = open_bags
-        self._Report = Report
         self._cache = None
         self.stop = threading.Event()
         self.lateness = []

@@ -1,7 +1,6 @@
 """Reading bags: reference bag, crash safety, truncated .mcap, sqlite3, unknown types, NaN,
 missing topics, and `dexrl bag info`."""
 
-import os
 import subprocess
 import sys
 from pathlib import Path
