@@ -56,7 +56,8 @@ def worker(n, repeats, with_gemm):
     n_batches = max(1, n // BATCH)
     if n_batches == 1:
         batches = [make_batch(rng, n)]  # generated outside the timed region
-    times = []
+    times, gemm_times = [], []
+    phi = phi_next = None
     for rep in range(repeats if n_batches == 1 else 1):
         pi = PolicyIteration(learner_config(rep))
         t0 = time.perf_counter()
@@ -72,25 +73,26 @@ def worker(n, repeats, with_gemm):
             del b
         report, policy = pi.iterate()
         times.append(time.perf_counter() - t0 - gen)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    out = {"n": n, "update_s": min(times), "peak_rss_mb": peak_mb, "lam": report["lam"], "kl": report["kl"],
-           "trace_sigma": report["trace_sigma"], "D": pi.q_features.n_features,
-           "iterate_s": report["time_s"]}
-    if with_gemm:
-        b = batches[0]
-        phi = pi.q_features(b["s"], b["a"])
-        phi_next = pi.q_features(b["s_next"], b["a_next"])
-        gt = []
-        for _ in range(repeats):
+        if rep == 0:
+            peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        if with_gemm:  # interleaved with the updates, so both see the same machine load
+            if phi is None:
+                b = batches[0]
+                phi = pi.q_features(b["s"], b["a"])
+                phi_next = pi.q_features(b["s_next"], b["a_next"])
             t0 = time.perf_counter()
             A = phi.T @ (phi - 0.7 * phi_next)
-            gt.append(time.perf_counter() - t0)
-        del A
-        out["gemm_s"] = min(gt)
-        # breakdown of the update (features alone), for the note
+            gemm_times.append(time.perf_counter() - t0)
+            del A
+    out = {"n": n, "update_s": min(times), "update_all_s": times, "peak_rss_mb": peak_mb, "lam": report["lam"],
+           "kl": report["kl"], "trace_sigma": report["trace_sigma"], "D": pi.q_features.n_features,
+           "iterate_s": report["time_s"]}
+    if with_gemm:
+        out["gemm_s"] = min(gemm_times)
+        out["gemm_all_s"] = gemm_times
         t0 = time.perf_counter()
-        pi.q_features(b["s"], b["a"])
-        pi.q_features(b["s_next"], b["a_next"])
+        pi.q_features(batches[0]["s"], batches[0]["a"])
+        pi.q_features(batches[0]["s_next"], batches[0]["a_next"])
         out["features_s"] = time.perf_counter() - t0
     print(json.dumps(out))
 
@@ -108,7 +110,7 @@ def run_worker(n, repeats, with_gemm):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3, help="timing repeats (minimum is reported)")
+    ap.add_argument("--repeats", type=int, default=5, help="timing repeats (minimum is reported)")
     ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--gemm", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()

@@ -84,11 +84,70 @@ class REPSResult:
     n_iter: int
 
 
-def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=500):
-    """Minimise the dual (eq 2.18) over (log eta, v) with L-BFGS-B; eta stays positive.
+def reps_dual_hessian(eta, v, q, phi_s):
+    """Hessian of the dual (eq 2.18) in (eta, v): (1/eta) Cov_p([z, phi]) with z = (Q - v^T phi)/eta.
 
-    Q is centred and scaled by its spread for conditioning (the dual is equivariant: eta and v
-    scale with Q, the weights do not change); eta, v are returned in the units of Q.
+    d2g/deta2 = Var_p(z)/eta, d2g/deta dv = Cov_p(z, phi)/eta, d2g/dv2 = Cov_p(phi)/eta.
+    Returns a (1 + Ds, 1 + Ds) matrix, eta first.
+    """
+    q = np.asarray(q, dtype=float).ravel()
+    phi_s = np.asarray(phi_s, dtype=float)
+    _, z, _, p = _softmax_terms(eta, np.asarray(v, dtype=float), q, phi_s)
+    x = np.column_stack([z, phi_s])
+    xc = x - p @ x
+    return (xc * p[:, None]).T @ xc / eta
+
+
+class _ScaledDual:
+    """The dual in x = (log eta, v) on standardised Q, with cached value/gradient/Hessian."""
+
+    def __init__(self, qs, phi_s, epsilon):
+        self.qs, self.phi_s, self.eps = qs, phi_s, epsilon
+        self.phi_bar = phi_s.mean(0)
+        self._x = None
+
+    def _eval(self, x):
+        if self._x is not None and np.array_equal(x, self._x):
+            return
+        eta = float(np.exp(x[0]))
+        v = x[1:]
+        delta, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
+        ez = p @ z
+        ephi = p @ self.phi_s
+        d_eta = self.eps + lme - ez
+        self._x = x.copy()
+        self._eta, self._z, self._p, self._ez, self._ephi, self._d_eta = eta, z, p, ez, ephi, d_eta
+        self._g = self.eps * eta + v @ self.phi_bar + eta * lme
+        self._grad = np.concatenate(([d_eta * eta], self.phi_bar - ephi))
+
+    def fun(self, x):
+        self._eval(x)
+        return self._g
+
+    def jac(self, x):
+        self._eval(x)
+        return self._grad
+
+    def hess(self, x):
+        self._eval(x)
+        eta, z, p = self._eta, self._z, self._p
+        zc = z - self._ez
+        phic = self.phi_s - self._ephi
+        pw = phic * p[:, None]
+        h = np.empty((x.size, x.size))
+        h[0, 0] = eta * (p @ (zc * zc)) + eta * self._d_eta  # chain rule for log eta
+        h[0, 1:] = h[1:, 0] = zc @ pw
+        h[1:, 1:] = phic.T @ pw / eta
+        return h
+
+
+def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=200):
+    """Minimise the dual (eq 2.18) over (log eta, v); eta = exp(log eta) stays positive.
+
+    Newton-type trust-region steps with the analytic gradient and Hessian (few iterations even for
+    N = 20 000), falling back to L-BFGS-B if they do not converge. Q is centred and scaled by its
+    spread for conditioning (the dual is equivariant: eta and v scale with Q, the weights do not
+    change); eta, v are returned in the units of Q.
     """
     q, phi_s = _check(q, phi_s, epsilon)
     n, ds = phi_s.shape
@@ -100,22 +159,16 @@ def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=500):
         w = np.full(n, 1.0 / n)
         return REPSResult(w, 0.0, 0.0, np.zeros(ds), float(shift), True, 0)
     qs = (q - shift) / scale
-    phi_bar = phi_s.mean(0)
-
-    def fun(x):
-        eta = np.exp(x[0])
-        v = x[1:]
-        delta, z, lme, p = _softmax_terms(eta, v, qs, phi_s)
-        g = epsilon * eta + v @ phi_bar + eta * lme
-        d_eta = epsilon + lme - p @ z
-        d_v = phi_bar - p @ phi_s
-        return g, np.concatenate(([d_eta * eta], d_v))
-
+    dual = _ScaledDual(qs, phi_s, epsilon)
     x0 = np.zeros(ds + 1)
     x0[0] = np.log(eta0 / scale) if eta0 else 0.0
-    bounds = [(np.log(1e-8), np.log(1e8))] + [(None, None)] * ds
-    res = scipy.optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=bounds,
-                                  options={"maxiter": max_iter, "ftol": 1e-13, "gtol": 1e-10})
+    res = scipy.optimize.minimize(dual.fun, x0, jac=dual.jac, hess=dual.hess, method="trust-exact",
+                                  options={"maxiter": max_iter, "gtol": 1e-6})
+    if not (res.success and np.isfinite(res.fun)):
+        bounds = [(np.log(1e-8), np.log(1e8))] + [(None, None)] * ds
+        res = scipy.optimize.minimize(dual.fun, res.x if np.all(np.isfinite(res.x)) else x0, jac=dual.jac,
+                                      method="L-BFGS-B", bounds=bounds,
+                                      options={"maxiter": 5 * max_iter, "ftol": 1e-13, "gtol": 1e-10})
     eta = float(np.exp(res.x[0]))
     v = res.x[1:]
     w = _softmax_terms(eta, v, qs, phi_s)[3]

@@ -111,11 +111,15 @@ class PolicyIteration:
         frac = self.accumulator.test_fraction
         is_test = self.rng.random(n) < frac if frac > 0 else np.zeros(n, dtype=bool)
         cs = self.config["chunk_size"]
-        for i in range(0, n, cs):
-            sl = slice(i, i + cs)
-            phi = self.q_features(b["s"][sl], b["a"][sl])
-            phi_next = self.q_features(b["s_next"][sl], b["a_next"][sl])
-            self.accumulator.add(phi, phi_next, b["r"][sl], b["terminal"][sl], is_test[sl])
+        # train rows first, then test rows, so every chunk is all-train or all-test (no masked copies)
+        order = np.argsort(is_test, kind="stable")
+        n_train = int(n - is_test.sum())
+        for lo, hi in ((0, n_train), (n_train, n)):
+            for i in range(lo, hi, cs):
+                idx = order[i:min(i + cs, hi)]
+                phi = self.q_features(b["s"][idx], b["a"][idx])
+                phi_next = self.q_features(b["s_next"][idx], b["a_next"][idx])
+                self.accumulator.add(phi, phi_next, b["r"][idx], b["terminal"][idx], is_test[idx])
         cap = self.config["reps_max_samples"]
         for k in _SAMPLE_KEYS:
             x = b[k] if self._batch[k] is None else np.concatenate([self._batch[k], b[k]])

@@ -63,9 +63,13 @@ def lstd_solve(A, b, lam=0.0):
         raise ValueError(f"lam: must be finite and >= 0, got {lam!r}")
     M = A + lam * np.eye(A.shape[0])
     try:
-        return scipy.linalg.solve(M, b, check_finite=False)
-    except (np.linalg.LinAlgError, scipy.linalg.LinAlgError):
-        return np.linalg.lstsq(M, b, rcond=None)[0]
+        with np.errstate(all="ignore"):
+            theta = scipy.linalg.lu_solve(scipy.linalg.lu_factor(M, check_finite=False), b, check_finite=False)
+        if np.all(np.isfinite(theta)):
+            return theta
+    except (np.linalg.LinAlgError, scipy.linalg.LinAlgError, ValueError):
+        pass
+    return np.linalg.lstsq(M, b, rcond=None)[0]  # exactly singular: minimum-norm solution
 
 
 def heldout_error(A_test, b_test, theta):
@@ -74,11 +78,12 @@ def heldout_error(A_test, b_test, theta):
     return float(r @ r)
 
 
-def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_grid=13, refine=True):
+def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_grid=9, refine=True):
     """Choose lambda minimising eq 2.16 over log10(lambda) in ``log10_bounds``.
 
-    A coarse grid of ``n_grid`` log-spaced values, then bounded Brent refinement in the bracket
-    around the best grid point. Returns (lambda, error at lambda).
+    A coarse grid of ``n_grid`` log-spaced values, then bounded Brent refinement (to 0.1 decades, at most 8 steps)
+    in the bracket around the best grid point. One LU solve per evaluation.
+    Returns (lambda, error at lambda).
     """
     lo, hi = float(log10_bounds[0]), float(log10_bounds[1])
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
@@ -99,7 +104,7 @@ def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_
         step = grid[1] - grid[0]
         a, c = max(lo, best_x - step), min(hi, best_x + step)
         res = scipy.optimize.minimize_scalar(err, bounds=(a, c), method="bounded",
-                                             options={"xatol": 0.05})
+                                             options={"xatol": 0.1, "maxiter": 8})
         if res.fun < best_e:
             best_x, best_e = float(res.x), float(res.fun)
     return float(10.0**best_x), float(best_e)
@@ -160,14 +165,21 @@ class LSTDAccumulator:
         if is_test is None:
             is_test = np.zeros(phi.shape[0], dtype=bool)
         is_test = np.asarray(is_test, dtype=bool).ravel()
-        nxt = np.where(terminal[:, None], 0.0, phi_next)
-        diff = phi - self.gamma * nxt
+        if is_test.shape[0] != phi.shape[0]:
+            raise ValueError(f"is_test: {is_test.shape[0]} flags for {phi.shape[0]} samples")
+        # Phi - gamma Phi' with Phi' = 0 on terminal rows (eq 2.13)
+        diff = np.where(terminal[:, None], 0.0, phi_next)
+        diff *= -self.gamma
+        diff += phi
         for mask, which in ((~is_test, "train"), (is_test, "test")):
             if not mask.any():
                 continue
-            p = phi[mask]
-            A = p.T @ diff[mask]
-            b = p.T @ rewards[mask]
+            if mask.all():
+                p, dm, rm = phi, diff, rewards
+            else:
+                p, dm, rm = phi[mask], diff[mask], rewards[mask]
+            A = p.T @ dm
+            b = p.T @ rm
             if which == "train":
                 self.A_train += A
                 self.b_train += b
@@ -177,7 +189,7 @@ class LSTDAccumulator:
                 self.b_test += b
                 self.n_test += int(mask.sum())
 
-    def solve(self, regularisation="fixed", lam=1e-6, log10_bounds=(-8.0, 4.0), n_grid=13):
+    def solve(self, regularisation="fixed", lam=1e-6, log10_bounds=(-8.0, 4.0), n_grid=9):
         """theta with either a fixed lambda or the eq 2.16 search. Returns (theta, lambda).
 
         With the search, lambda is chosen on the train/test split; the returned theta is fitted on

@@ -106,3 +106,20 @@ def test_bad_inputs_name_the_argument():
         weighted_mean_fit(phi, a, -np.ones(q.size))
     with pytest.raises(ValueError, match="actions"):
         weighted_mean_fit(phi, a[:-2], np.ones(q.size))
+
+
+def test_dual_hessian_matches_finite_differences_of_the_gradient():
+    from dexrl_ros.learning.acreps import reps_dual_hessian
+
+    q, phi, _, rng = problem(7, 200)
+    eta, v = 0.3, rng.normal(scale=0.2, size=phi.shape[1])
+    h = reps_dual_hessian(eta, v, q, phi)
+
+    def grad(x):
+        _, de, dv = reps_dual(x[0], x[1:], q, phi, 0.2)
+        return np.concatenate(([de], dv))
+
+    x = np.concatenate(([eta], v))
+    step = 1e-6
+    fd = np.array([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in np.eye(x.size)])
+    np.testing.assert_allclose(h, fd, rtol=1e-5, atol=1e-7)
