@@ -204,6 +204,7 @@ class PolicyExecutor(Node):
         if self.resetting:
             return
         self.resetting = True
+        self._reset_attempt = 0
         self.episode_id += 1
         self.reset_started = time.monotonic()
         self._send_reset()
@@ -212,13 +213,16 @@ class PolicyExecutor(Node):
         if not self.cli_reset.service_is_ready():
             return  # the timer retries
         seed = self.params["reset_seed"]
-        req = ResetEpisode.Request(episode_id=self.episode_id, object_width=0.0,
-                                   seed=(seed + self.episode_id) if seed >= 0 else -1)
+        # a retry after a refused reset must not repeat the same random start
+        seed = (seed + self.episode_id + 1_000_003 * self._reset_attempt) % 2**31 if seed >= 0 else -1
+        self._reset_attempt += 1
+        req = ResetEpisode.Request(episode_id=self.episode_id, object_width=0.0, seed=seed)
         self._reset_pending = True
         self.cli_reset.call_async(req).add_done_callback(self._on_reset_done)
 
     _reset_pending = False
     _safety_pending = False
+    _reset_attempt = 0
 
     def _on_reset_done(self, fut):
         self._reset_pending = False
