@@ -128,3 +128,35 @@ def test_toy_policy_iteration_improves_reward():
     assert len(reps) == 9 and reps[0]["iteration"] == 0
     assert reps[-1]["evaluation"] > 0.5 * reps[0]["evaluation"]  # rewards are negative
     assert reps[-1]["trace_sigma"] < 0.1 * reps[0]["trace_sigma"]
+
+
+def test_reduced_grid_features_can_be_passed_in_and_checkpointed():
+    from dexrl_ros.learning.features import RBFFeatures, reduce_grid
+
+    cfg = toy_cfg(state_grid=[5, 5], bandwidth=1.0)
+    full = RBFFeatures.grid(cfg["state_lower"], cfg["state_upper"], [5, 5], 1.0, cfg["bandwidth_reading"])
+    batches = toy_batches(6, 2)
+    data = np.concatenate([b["s"] for b in batches])
+    data = data[data[:, 1] < 0.6]  # pretend x_d never exceeded 0.6
+    reduced, keep = reduce_grid(full, data)
+    assert 0 < reduced.n_features < full.n_features
+    pi = PolicyIteration(cfg, state_features=reduced)
+    assert pi.q_features.n_features == reduced.n_features * 3
+    pi.add_samples(**batches[0])
+    _, policy = pi.iterate()
+    assert policy.theta_mu.shape == (reduced.n_features, 1)
+    restored = PolicyIteration.from_state_dict(pi.state_dict())
+    assert restored.state_features == reduced
+    s = np.random.default_rng(0).uniform(0, 1, (5, 2))
+    np.testing.assert_array_equal(restored.policy.mean(s), policy.mean(s))
+
+
+def test_no_ros_import_in_the_learning_core():
+    import pathlib
+    import re
+
+    root = pathlib.Path(__file__).resolve().parents[2] / "dexrl_ros"
+    for sub in ("learning", "experiments"):
+        for path in (root / sub).glob("*.py"):
+            text = path.read_text()
+            assert not re.search(r"^\s*(import|from)\s+(rclpy|rosidl|std_msgs|dexrl_msgs)", text, re.M), path
