@@ -17,7 +17,7 @@ def register(subparsers):
     p = subparsers.add_parser("sim", help="simulated Allegro hand: render a picture, plot an episode trace")
     sub = p.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
     r = sub.add_parser("render", help="offscreen PNG of the hand pinching the object")
-    r.add_argument("--out", default="docs/img/sim_hand.png", help="output PNG path")
+    r.add_argument("--out", default="sim_hand.png", help="output PNG path")
     r.add_argument("--width", type=int, default=640)
     r.add_argument("--height", type=int, default=480)
     r.add_argument("--camera", default="side", choices=("oblique", "side", "closeup"))
@@ -27,7 +27,7 @@ def register(subparsers):
     t = sub.add_parser("trace", help="run one episode, plot the pressure/distance trace")
     t.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="docs/img/sim_trace.png", help="output PNG path")
+    t.add_argument("--out", default="sim_trace.png", help="output PNG path")
     t.add_argument("--policy", default="random", choices=("random", "hold", "pcontrol"),
                    help="random actions, zero actions, or a simple proportional stabiliser")
     t.add_argument("--config", default=None)

@@ -183,6 +183,7 @@ class MujocoBackend(HandBackend):
         self.reset_reached = self._close_grip(p0)
         for _ in range(3):
             self._advance()
+        self._correct_grip(p0)
         self.time = 0.0
         force, _ = self._contacts()
         self.biotac.reset(force)
@@ -268,6 +269,26 @@ class MujocoBackend(HandBackend):
         finally:
             m.opt.gravity[:] = self._gravity
         return reached
+
+    def _correct_grip(self, p0, periods=12):
+        """After the release: nudge dz (at most 0.4 mm per period) until the grip pressure is
+        near p0 and below the emergency level on every finger (squeezing with the object pinned
+        does not predict the released grip exactly, notably for narrow objects)."""
+        b = self.cfg["biotac"]
+        t = self.cfg["task"]
+        k_est = 25.0 / 0.001
+        for _ in range(periods):
+            force, _ = self._contacts()
+            p = b["pdc_saturation"] * np.tanh(b["pdc_gain"] * force / b["pdc_saturation"])
+            avg = 0.5 * (p[0] + p[3])
+            if abs(avg - p0) <= 0.2 * p0 and p.max() < 0.8 * t["emergency_pressure"]:
+                break
+            err = avg - p0
+            if p.max() >= 0.8 * t["emergency_pressure"]:
+                err = max(err, 0.2 * p0)
+            ddz = float(np.clip(err / k_est, -0.0004, 0.0004))  # > 0: open
+            self.ctrl.apply((0.0, ddz))
+            self._advance()
 
     def step(self, action):
         mm = self.ctrl.metric(action)
