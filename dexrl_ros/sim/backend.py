@@ -113,8 +113,9 @@ class PinchController:
 
     def metric(self, action):
         """Validated, clipped normalised action -> metric change (m)."""
-        a = task.check_action(action, self.cfg)
-        return np.clip(a, -self.bound, self.bound) * self.scale
+        a0, a1 = task.check_action(action, self.cfg).tolist()
+        b = self.bound
+        return np.array([min(b, max(-b, a0)) * self.scale, min(b, max(-b, a1)) * self.scale])
 
     def open_step(self, step=0.002, max_gap=0.075, exact=True):
         """Loosen the grip by ``step`` m of dz per call (no task command), up to ``max_gap``."""

@@ -90,8 +90,8 @@ def task_state(dx, avg_p, dx_desired, cfg):
             raise ValueError(f"task_state: {name} must be finite, got {v!r}")
     pt = p_tilde(avg_p, cfg["task"]["p_desired"])
     raw = np.array([float(dx), pt, float(dx_desired)])
-    norm = np.array([_norm_dx(dx, cfg), 0.5 * (pt + 1.0), _norm_dx(dx_desired, cfg)])
-    return raw, np.clip(norm, 0.0, 1.0)
+    norm = [min(1.0, max(0.0, v)) for v in (_norm_dx(dx, cfg), 0.5 * (pt + 1.0), _norm_dx(dx_desired, cfg))]
+    return raw, np.array(norm)
 
 
 def check_action(action, cfg, name="action"):
@@ -99,8 +99,9 @@ def check_action(action, cfg, name="action"):
     a = np.asarray(action, dtype=float)
     if a.shape != (2,):
         raise ValueError(f"{name} must have shape (2,) (change of dx, dz), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    a0, a1 = a.tolist()
+    if not (math.isfinite(a0) and math.isfinite(a1)):
+        raise ValueError(f"{name} must be finite, got {[a0, a1]}")
     return a
 
 
@@ -127,14 +128,15 @@ def terminal_reward(r, reason, cfg):
 
 
 def in_workspace(fingertips, dx, cfg):
-    """True when the index/middle/thumb tips are inside the box and dx inside dx_range."""
-    tips = np.asarray(fingertips, float)
+    """True when the index/middle/thumb tips are inside the box and dx inside dx_range
+    (non-finite values count as outside)."""
+    tips = np.asarray(fingertips, float).tolist()
     lo = cfg["task"]["workspace_min"]
     hi = cfg["task"]["workspace_max"]
     for f in WORKSPACE_FINGERS:
+        row = tips[f]
         for k in range(3):
-            v = tips[f, k]
-            if not (lo[k] <= v <= hi[k]):
+            if not (lo[k] <= row[k] <= hi[k]):
                 return False
     dlo, dhi = cfg["task"]["dx_range"]
     return dlo <= float(dx) <= dhi
@@ -142,10 +144,12 @@ def in_workspace(fingertips, dx, cfg):
 
 def termination_from_signals(pressure, fingertips, dx, cfg):
     """Termination code from per-finger pressure (4,), fingertips (4, 3) and dx (pure)."""
-    p = np.asarray(pressure, float)
-    if not np.all(np.isfinite(p)) or np.max(p) > cfg["task"]["emergency_pressure"]:
-        return OVER_PRESSURE
-    if not np.all(np.isfinite(np.asarray(fingertips, float))) or not in_workspace(fingertips, dx, cfg):
+    p = np.asarray(pressure, float).tolist()
+    emergency = cfg["task"]["emergency_pressure"]
+    for v in p:
+        if not math.isfinite(v) or v > emergency:
+            return OVER_PRESSURE
+    if not in_workspace(fingertips, dx, cfg):
         return WORKSPACE_EXIT
     if min(p[INDEX], p[THUMB]) < cfg["task"]["contact_lost_pressure"]:
         return CONTACT_LOST
