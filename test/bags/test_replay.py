@@ -76,12 +76,24 @@ def test_replay_keeps_timing(rclpy_context, ros_env, tmp_path):
         node.destroy_node()
     assert proc.returncode == 0, out
     assert len(got) == len(msgs), out
-    assert [(("/tactile" if tp == "/replay/tactile" else tp), bytes(d)) for _, tp, d in got] == \
-        [(tp, d) for tp, _, d in msgs]
-    recv = np.array([t for t, _, _ in got])
+    # DDS orders messages per topic, not across topics: compare each topic's sequence, and align
+    # every received message with its recorded one to compare the timing
+    recv_by_topic = {}
+    for t, tp, d in got:
+        recv_by_topic.setdefault("/tactile" if tp == "/replay/tactile" else tp, []).append((t, bytes(d)))
+    orig_by_topic = {}
+    for tp, t, d in msgs:
+        orig_by_topic.setdefault(tp, []).append(d)
+    assert {tp: [d for _, d in v] for tp, v in recv_by_topic.items()} == orig_by_topic
+    cursor = {tp: 0 for tp in recv_by_topic}
+    recv = []
+    for tp, _, _ in msgs:
+        recv.append(recv_by_topic[tp][cursor[tp]][0])
+        cursor[tp] += 1
+    recv = np.array(recv)
     orig = np.array([t for _, t, _ in msgs]) / 1e9
     err_ms = np.abs(np.diff(recv) - np.diff(orig)) * 1e3
-    span_err_ms = abs((recv[-1] - recv[0]) - (orig[-1] - orig[0])) * 1e3
+    span_err_ms = abs((recv.max() - recv.min()) - (orig[-1] - orig[0])) * 1e3
     print(f"gap error median {np.median(err_ms):.2f} ms, p95 {np.percentile(err_ms, 95):.2f} ms, "
           f"max {err_ms.max():.2f} ms; span error {span_err_ms:.2f} ms\n{out}")
     assert np.median(err_ms) <= GAP_MEDIAN_MS
