@@ -170,3 +170,27 @@ def test_long_random_command_run_stays_finite_and_stable():
     q = np.array([d.qpos[a] for a in hand._qadr])
     r = np.array([m.jnt_range[m.joint(n).id] for n in hand.joint_names])
     assert np.all(q >= r[:, 0] - 0.05) and np.all(q <= r[:, 1] + 0.05)
+
+
+def test_config_file_equals_built_in_defaults():
+    import yaml
+
+    from dexrl_ros.sim.config import DEFAULTS, default_config_path
+
+    with open(default_config_path()) as fh:
+        data = yaml.safe_load(fh)
+    assert data == DEFAULTS
+    assert load_config(default_config_path()) == load_config()
+
+
+def test_kinematic_open_grip_releases_and_reset_regrips():
+    hand = make_backend("kinematic")
+    obs = hand.reset(seed=2)
+    assert obs.pressure[0] > 5 and obs.pressure[3] > 5 and abs(obs.pressure[2]) < 10
+    t0 = obs.time
+    for _ in range(10):
+        obs = hand.open_grip()
+    assert obs.time == pytest.approx(t0 + 10 * hand.control_dt)
+    assert np.all(np.abs(obs.pressure) < 10) and np.all(obs.normal_force == 0)
+    obs = hand.reset(seed=3)
+    assert obs.time == 0.0 and obs.pressure[0] > 5
