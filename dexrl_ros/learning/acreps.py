@@ -106,10 +106,14 @@ class _ScaledDual:
         self.phi_bar = phi_s.mean(0)
         self._x = None
 
+    LOG_ETA_BOUNDS = (np.log(1e-8), np.log(1e8))  # in units of the spread of Q
+
     def _eval(self, x):
         if self._x is not None and np.array_equal(x, self._x):
             return
-        eta = float(np.exp(x[0]))
+        # trust-region trial steps may leave the sensible range of eta: clip so that the value,
+        # gradient and Hessian stay finite (the clipped region is flat, so such steps are rejected)
+        eta = float(np.exp(np.clip(x[0], *self.LOG_ETA_BOUNDS)))
         v = x[1:]
         delta, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
         ez = p @ z
@@ -162,14 +166,21 @@ def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=200):
     dual = _ScaledDual(qs, phi_s, epsilon)
     x0 = np.zeros(ds + 1)
     x0[0] = np.log(eta0 / scale) if eta0 else 0.0
-    res = scipy.optimize.minimize(dual.fun, x0, jac=dual.jac, hess=dual.hess, method="trust-exact",
-                                  options={"maxiter": max_iter, "gtol": 1e-6})
-    if not (res.success and np.isfinite(res.fun)):
-        bounds = [(np.log(1e-8), np.log(1e8))] + [(None, None)] * ds
-        res = scipy.optimize.minimize(dual.fun, res.x if np.all(np.isfinite(res.x)) else x0, jac=dual.jac,
-                                      method="L-BFGS-B", bounds=bounds,
+    res = None
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            res = scipy.optimize.minimize(dual.fun, x0, jac=dual.jac, hess=dual.hess, method="trust-exact",
+                                          options={"maxiter": max_iter, "gtol": 1e-6})
+    except (ValueError, np.linalg.LinAlgError):
+        res = None
+    lo, hi = _ScaledDual.LOG_ETA_BOUNDS
+    if res is None or not (res.success and np.isfinite(res.fun) and lo <= res.x[0] <= hi):
+        start = x0 if res is None or not np.all(np.isfinite(res.x)) else res.x.copy()
+        start[0] = np.clip(start[0], lo, hi)
+        res = scipy.optimize.minimize(dual.fun, start, jac=dual.jac, method="L-BFGS-B",
+                                      bounds=[(lo, hi)] + [(None, None)] * ds,
                                       options={"maxiter": 5 * max_iter, "ftol": 1e-13, "gtol": 1e-10})
-    eta = float(np.exp(res.x[0]))
+    eta = float(np.exp(np.clip(res.x[0], lo, hi)))
     v = res.x[1:]
     w = _softmax_terms(eta, v, qs, phi_s)[3]
     return REPSResult(w, kl_to_sampling(w), eta * scale, v * scale, float(res.fun * scale + shift),

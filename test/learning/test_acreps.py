@@ -123,3 +123,19 @@ def test_dual_hessian_matches_finite_differences_of_the_gradient():
     step = 1e-6
     fd = np.array([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in np.eye(x.size)])
     np.testing.assert_allclose(h, fd, rtol=1e-5, atol=1e-7)
+
+
+def test_optimiser_is_robust_on_ill_conditioned_features():
+    # wide RBFs (b = 3 std reading: covariance of the features has condition ~1e18), tiny batches
+    feats = RBFFeatures.grid([0, 0], [1, 1], [3, 3], bandwidth=3.0, reading="std")
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        n = int(rng.choice([10, 30, 300]))
+        s = rng.uniform(0, 1, (n, 2))
+        a = rng.uniform(-0.2, 0.2, n)
+        q = -((s[:, 0] - s[:, 1]) ** 2) * rng.uniform(1, 50) - rng.uniform(0, 100) * (a - 0.05) ** 2
+        q += rng.normal(scale=10 ** rng.uniform(-6, 0), size=n)
+        res = acreps_weights(q, feats(s), 0.1)
+        assert np.all(np.isfinite(res.weights)) and res.eta > 0
+        assert res.weights.sum() == pytest.approx(1.0)
+        assert res.kl == pytest.approx(0.1, rel=1e-3)
