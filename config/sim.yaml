@@ -27,7 +27,7 @@ task:
 
 object:
   shape: box               # box | cylinder (cylinder axis along palm y)
-  width: 0.03              # m, extent between thumb and index (palm z)
+  width: 0.03              # m, extent between thumb and index (palm z); valid 0.01-0.05, reachable 0.015-0.045
   width_range: null        # [min, max] m: width ~ U per episode; null = fixed width
   depth: 0.024             # m, extent along the palm normal (box only)
   length: 0.07             # m, extent along palm y (spans index and middle)

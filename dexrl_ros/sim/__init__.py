@@ -8,7 +8,7 @@ Plain Python (numpy, mujoco, gymnasium); no ROS import. Entry points:
 - :mod:`dexrl_ros.sim.config` -- defaults (= config/sim.yaml) and validation;
 - :class:`dexrl_ros.sim.env.PinchStabilizeEnv` -- the Gymnasium environment.
 
-Submodules are imported lazily so that ``import dexrl_ros.sim`` stays cheap.
+``import dexrl_ros.sim`` imports numpy only; mujoco is imported when a MuJoCo backend is made.
 """
 
 from .backend import HandBackend, HandObservation, make_backend  # noqa: F401

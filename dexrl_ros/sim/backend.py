@@ -23,7 +23,7 @@ import dataclasses
 import numpy as np
 
 from . import hand_spec, task
-from .config import load_config
+from .config import WIDTH_MAX, WIDTH_MIN, load_config
 
 
 @dataclasses.dataclass
@@ -180,8 +180,8 @@ class HandBackend(abc.ABC):
     def _draw_width(self, object_width):
         if object_width is not None:
             w = float(object_width)
-            if not np.isfinite(w) or w < 0.005 or w > 0.06:
-                raise ValueError(f"object_width must be a finite width in [0.005, 0.06] m, got {object_width!r}")
+            if not np.isfinite(w) or w < WIDTH_MIN or w > WIDTH_MAX:
+                raise ValueError(f"object_width must be a finite width in [{WIDTH_MIN}, {WIDTH_MAX}] m, got {object_width!r}")
             return w
         rng_w = self.cfg["object"]["width_range"]
         if rng_w is not None:

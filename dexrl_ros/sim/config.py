@@ -82,6 +82,9 @@ DEFAULTS = {
 }
 
 BACKENDS = ("mujoco", "kinematic")
+#: object widths the pinch can hold (m); 15-45 mm are reachable at dx within +-10 mm
+WIDTH_MIN = 0.01
+WIDTH_MAX = 0.05
 SHAPES = ("box", "cylinder")
 
 
@@ -208,11 +211,11 @@ def validate(cfg):
     o = "object."
     if cfg["object"]["shape"] not in SHAPES:
         raise ValueError(f"configuration parameter 'object.shape' must be one of {SHAPES}, got {cfg['object']['shape']!r}")
-    _num(cfg, o + "width", lo=0.005, hi=0.06)
+    _num(cfg, o + "width", lo=WIDTH_MIN, hi=WIDTH_MAX)
     if cfg["object"]["width_range"] is not None:
         a, b = _interval(cfg, o + "width_range")
-        if a < 0.005 or b > 0.06:
-            raise ValueError("configuration parameter 'object.width_range' must lie within [0.005, 0.06] m")
+        if a < WIDTH_MIN or b > WIDTH_MAX:
+            raise ValueError(f"configuration parameter 'object.width_range' must lie within [{WIDTH_MIN}, {WIDTH_MAX}] m")
     _num(cfg, o + "depth", lo=0.005, hi=0.1)
     _num(cfg, o + "length", lo=0.005, hi=0.2)
     _num(cfg, o + "mass", lo=0.0, lo_open=True, hi=2.0)
