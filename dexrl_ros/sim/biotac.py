@@ -72,14 +72,18 @@ class BioTacModel:
         self._ramp = self.alpha * (1.0 - self._ak) / (1.0 - self.alpha)
         self.e_base = self.p["electrode_baseline"] + ELECTRODE_OFFSETS
         self._spread2 = 2.0 * self.p["electrode_spread"] ** 2
-        self._dirs_T = np.ascontiguousarray(ELECTRODE_DIRS.T)
         p = self.p
+        self._k_el = 2.0 / self._spread2
+        self._dirs_scaled = np.ascontiguousarray(ELECTRODE_DIRS.T) * self._k_el
+        self._S = p["pdc_saturation"]
+        self._g_over_S = p["pdc_gain"] / p["pdc_saturation"]
+        self._pac_matrix = p["pac_gain"] * np.vstack([self._ak, self._ramp])
         self._noise_scale = np.concatenate(
             [[p["pdc_noise"], p["tdc_noise"], p["tac_noise"]], np.full(N_PAC, p["pac_noise"]), np.full(N_ELECTRODES, p["electrode_noise"])]
         )
         self._base_row = np.concatenate(
             [[p["pdc_baseline"], p["tdc_baseline"], p["tac_baseline"]], np.full(N_PAC, p["pac_baseline"]), self.e_base]
-        )
+        ) + 0.5
         self.reset()
 
     def reset(self, force=None):
@@ -93,27 +97,23 @@ class BioTacModel:
         """
         p = self.p
         F = np.maximum(np.asarray(force, float), 0.0)
-        # baseline + noise for every channel at once: columns pdc, tdc, tac, pac[22], electrodes[19]
+        # baseline (+0.5 for rounding) + noise for every channel at once:
+        # columns pdc, tdc, tac, pac[22], electrodes[19]
         out = rng.standard_normal((self.n, 3 + N_PAC + N_ELECTRODES))
         out *= self._noise_scale
         out += self._base_row
-        S = p["pdc_saturation"]
-        out[:, 0] += S * np.tanh(F * (p["pdc_gain"] / S))
+        out[:, 0] += self._S * np.tanh(F * self._g_over_S)
         delta = (F - self.f_prev) * (1.0 / N_PAC)  # force change per pac sample
-        y = np.multiply.outer(self.hp, self._ak)
-        y += np.multiply.outer(delta, self._ramp)
-        self.hp = y[:, -1].copy()
+        hd = np.empty((self.n, 2))
+        hd[:, 0] = self.hp
+        hd[:, 1] = delta
+        out[:, 3 : 3 + N_PAC] += hd @ self._pac_matrix  # pac_gain * (alpha^k hp + ramp_k delta)
+        self.hp = self.hp * self._ak[-1] + delta * self._ramp[-1]
         self.f_prev = F
-        y *= p["pac_gain"]
-        out[:, 3 : 3 + N_PAC] += y
-        cosang = np.dot(contact_dir, self._dirs_T)  # (n, 19)
         # Gaussian in the angle, evaluated via angle^2 ~ 2 (1 - cos(angle)) (no arccos needed)
-        cosang -= 1.0
-        cosang *= 2.0 / self._spread2
-        resp = np.exp(cosang)
+        resp = np.exp(np.dot(contact_dir, self._dirs_scaled) - self._k_el)
         resp *= (-p["electrode_gain"] * F)[:, None]
         out[:, 3 + N_PAC :] += resp
-        np.rint(out, out=out)
-        np.clip(out, 0, ADC_MAX, out=out)
-        qv = out.astype(np.int32)
+        np.clip(out, 0.0, ADC_MAX + 0.499, out=out)
+        qv = out.astype(np.int32)  # truncation of x + 0.5: rounding to the nearest count
         return {"pdc": qv[:, 0], "tdc": qv[:, 1], "tac": qv[:, 2], "pac": qv[:, 3 : 3 + N_PAC], "electrodes": qv[:, 3 + N_PAC :]}
