@@ -6,11 +6,16 @@ joint targets, through the shared DLS IK of :class:`~dexrl_ros.sim.backend.Pinch
 pressing a target into the object makes the position controllers push, and the contact normal
 force on each BioTac drives the BioTac model (pdc, pac, electrodes).
 
-Reset: open the hand, resize and re-place the object between index and thumb, move the tips to
-random positions (random dx, pinch centre jitter), then -- with gravity off -- close the pinch
-along z until the grip pressure reaches a random value in ``task.reset_pressure_range`` (at
-most ``mujoco.settle_steps`` control periods), switch gravity on and let it settle for a few
-periods. The simulated clock restarts at 0 after the reset.
+Reset: resize the object (width ~ ``object.width_range`` or given), open the pinch around the
+nominal point with a random dx (``task.reset_dx_range``) and +-2 mm jitter, place the object in
+the gap, close the tips kinematically until both BioTacs touch it (``mj_geomDistance``), squeeze
+with gravity off and the object pinned towards a random grip pressure in
+``task.reset_pressure_range`` (at most ``mujoco.settle_steps`` control periods), switch gravity
+on, release the object, let it settle and correct the squeeze for a few periods. The simulated
+clock restarts at 0 after the reset.
+
+Should the physics ever become non-finite (not observed in the stability tests),
+:meth:`MujocoBackend.step` raises ``FloatingPointError``; a reset recovers.
 """
 
 import math

@@ -152,9 +152,13 @@ def test_long_random_command_run_stays_finite_and_stable():
     hand = make_backend("mujoco", cfg)
     rng = np.random.default_rng(0)
     m, d = hand.model, hand.data
+    bad = [mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS,
+           mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL]
+    warnings = 0
     hand.reset(seed=0)
     for k in range(3000):
         if k % 250 == 0:
+            warnings += sum(d.warning[int(w)].number for w in bad)  # mj_resetData clears them
             hand.reset()
         # random commands, including saturated ones and e-stop style grip opening
         if rng.random() < 0.05:
@@ -163,9 +167,8 @@ def test_long_random_command_run_stays_finite_and_stable():
             obs = hand.step(rng.uniform(-0.3, 0.3, 2))
         assert np.all(np.isfinite(obs.joint_positions)) and np.all(np.isfinite(obs.fingertip_positions))
     assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
-    bad = [mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS]
-    assert all(d.warning[int(w)].number == 0 for w in bad)
-    assert d.warning[int(mujoco.mjtWarning.mjWARN_CONTACTFULL)].number == 0
+    warnings += sum(d.warning[int(w)].number for w in bad)
+    assert warnings == 0
     # joints stay (nearly) within their ranges
     q = np.array([d.qpos[a] for a in hand._qadr])
     r = np.array([m.jnt_range[m.joint(n).id] for n in hand.joint_names])
