@@ -61,6 +61,7 @@ kinematic:                 # the thesis's own simulation (Fig 4.4, 4.5)
   motion_bias: [0.0, 0.00002]  # m per step (z: slow opening drift, like slip)
   motion_noise: 0.00005    # m per step, std of the executed relative motion
   ik_iterations: 1
+  ik_every: 1              # joints follow the tips every N-th step (N > 1: faster, joints lag)
 
 mujoco:
   timestep: 0.002          # s; control_dt / timestep physics sub-steps per control period

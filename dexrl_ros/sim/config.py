@@ -68,6 +68,7 @@ DEFAULTS = {
         "motion_bias": [0.0, 0.00002],
         "motion_noise": 0.00005,
         "ik_iterations": 1,
+        "ik_every": 1,
     },
     "mujoco": {
         "timestep": 0.002,
@@ -236,6 +237,7 @@ def validate(cfg):
     _vec(cfg, k + "motion_bias", 2)
     _num(cfg, k + "motion_noise", lo=0.0)
     _num(cfg, k + "ik_iterations", lo=1, integer=True)
+    _num(cfg, k + "ik_every", lo=1, hi=100, integer=True)
     m = "mujoco."
     ts = _num(cfg, m + "timestep", lo=0.0, lo_open=True, hi=cfg["control_dt"])
     ratio = cfg["control_dt"] / ts

@@ -3,7 +3,8 @@
 No dynamics. The fingertips follow the commanded change of the relative fingertip vector
 kinematically (the reported tips are exactly the executed tip positions), and the joints follow
 through the same damped-least-squares IK as the MuJoCo backend (``kinematic.ik_iterations``
-warm-started iterations per step, so they lag the tips by a fraction of a millimetre), with
+warm-started iterations per step, so they lag the tips by a fraction of a millimetre; with
+``kinematic.ik_every`` = N > 1 the joints are updated every N-th step only, for speed), with
 biased and noisy execution (Fig 4.5):
 
     executed = motion_gain * commanded + motion_bias + N(0, motion_noise^2)   (per axis x, z, m)
@@ -35,6 +36,10 @@ class KinematicBackend(HandBackend):
         super().__init__(config)
         k = self.cfg["kinematic"]
         self.ctrl = PinchController(self.cfg, k["ik_iterations"])
+        self._ik_every = int(k["ik_every"])
+        self._ik_iters = int(k["ik_iterations"]) * self._ik_every
+        self._k = 0
+        self._qdot = np.zeros(16)
         self.gain = np.array(k["motion_gain"], float)
         self.bias = np.array(k["motion_bias"], float)
         self.noise = float(k["motion_noise"])
@@ -128,7 +133,9 @@ class KinematicBackend(HandBackend):
         self.time = 0.0
         self.biotac.reset()
         self._q_prev = self.ctrl.q.copy()
-        obs = self._make_obs(np.zeros(16))
+        self._k = 0
+        self._qdot = np.zeros(16)
+        obs = self._make_obs(self._qdot)
         # start the pac filter from the initial grip (no spurious transient in the first frame)
         self.biotac.reset(obs.normal_force)
         return obs
@@ -136,16 +143,31 @@ class KinematicBackend(HandBackend):
     def step(self, action):
         m = self.ctrl.metric(action)
         executed = self.gain * m + self.bias + self.noise * self.rng.standard_normal(2)
-        q_old = self.ctrl.q.copy()
-        self.ctrl.apply(executed, exact=False)
+        self._k += 1
+        if self._k >= self._ik_every:
+            # joints follow the tips (every ik_every-th step, with that many DLS iterations)
+            q_old = self._q_prev
+            half = 0.5 * np.array([executed[0], 0.0, executed[1]])
+            self.ctrl.solve(self.ctrl.tip_index + half, self.ctrl.tip_thumb - half, iters=self._ik_iters, exact=False)
+            qdot = (self.ctrl.q - q_old) / (self._k * self.control_dt)
+            self._q_prev = self.ctrl.q.copy()
+            self._qdot = qdot
+            self._k = 0
+        else:
+            half = 0.5 * np.array([executed[0], 0.0, executed[1]])
+            self.ctrl.tip_index = self.ctrl.tip_index + half
+            self.ctrl.tip_thumb = self.ctrl.tip_thumb - half
         self.time += self.control_dt
-        return self._make_obs((self.ctrl.q - q_old) / self.control_dt)
+        return self._make_obs(self._qdot)
 
     def open_grip(self):
         q_old = self.ctrl.q.copy()
         self.ctrl.open_step(exact=False)
         self.time += self.control_dt
-        return self._make_obs((self.ctrl.q - q_old) / self.control_dt)
+        self._k = 0
+        self._q_prev = self.ctrl.q.copy()
+        self._qdot = (self.ctrl.q - q_old) / self.control_dt
+        return self._make_obs(self._qdot)
 
     def observation(self):
         return self._obs
