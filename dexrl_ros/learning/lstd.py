@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 
 
 def check_finite(name, x):
@@ -81,15 +80,16 @@ def heldout_error(A_test, b_test, theta):
 def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_grid=9, refine=True):
     """Choose lambda minimising eq 2.16 over log10(lambda) in ``log10_bounds``.
 
-    A coarse grid of ``n_grid`` log-spaced values, then bounded Brent refinement (to 0.1 decades, at most 8 steps)
-    in the bracket around the best grid point. One LU solve per evaluation.
-    Returns (lambda, error at lambda).
+    A grid of ``n_grid`` log-spaced values, then (``refine``) one parabolic step on log(error)
+    through the best grid point and its neighbours, kept if it is better. One LU solve per
+    evaluation, ``n_grid + 1`` in all. Returns (lambda, error at lambda).
     """
     lo, hi = float(log10_bounds[0]), float(log10_bounds[1])
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise ValueError(f"log10_bounds: need finite lo < hi, got {log10_bounds!r}")
+    if int(n_grid) < 2:
+        raise ValueError(f"n_grid: need at least 2 grid points, got {n_grid!r}")
     A_train = np.asarray(A_train, dtype=float)
-    # one LU solve per lambda, O(D^3 / 3) each: cheap next to the O(N D^2) accumulation
     grid = np.linspace(lo, hi, int(n_grid))
 
     def err(log_lam):
@@ -100,13 +100,15 @@ def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_
     errs = np.array([err(g) for g in grid])
     i = int(np.argmin(errs))
     best_x, best_e = grid[i], errs[i]
-    if refine and n_grid > 1:
-        step = grid[1] - grid[0]
-        a, c = max(lo, best_x - step), min(hi, best_x + step)
-        res = scipy.optimize.minimize_scalar(err, bounds=(a, c), method="bounded",
-                                             options={"xatol": 0.1, "maxiter": 8})
-        if res.fun < best_e:
-            best_x, best_e = float(res.x), float(res.fun)
+    if refine and 0 < i < len(grid) - 1 and np.all(np.isfinite(errs[i - 1:i + 2])) and errs[i] > 0:
+        y = np.log(np.maximum(errs[i - 1:i + 2], 1e-300))
+        curv = y[0] - 2 * y[1] + y[2]
+        if curv > 0:
+            h = grid[1] - grid[0]
+            x = float(np.clip(grid[i] - 0.5 * h * (y[2] - y[0]) / curv, grid[i - 1], grid[i + 1]))
+            e = err(x)
+            if e < best_e:
+                best_x, best_e = x, e
     return float(10.0**best_x), float(best_e)
 
 
