@@ -16,6 +16,7 @@ naming the file and what is wrong, and counted; readable data is still returned.
 from __future__ import annotations
 
 import collections
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -113,7 +114,9 @@ def find_bags(path, report: Report | None = None, _top=True) -> list[Path]:
 # ---------------------------------------------------------------------------------------------
 # types
 # ---------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=256)
 def _types_from_def(fmt: str, text: str, msgtype: str) -> dict:
+    """Parsed type definitions (cached: every episode bag of a run carries the same text)."""
     if not text:
         return {}
     if fmt in ("ros2idl", "IDL"):
