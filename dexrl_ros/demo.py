@@ -50,13 +50,15 @@ def run(args):
                f"progress_csv:={out / 'progress.csv'}", f"seed:={args.seed}", "stop_when_converged:=true"]
     if args.max_iterations:
         learner.append(f"max_iterations:={args.max_iterations}")
+    executor = [f"seed:={args.seed}"]
     if args.samples_per_iteration:
         learner.append(f"samples_per_iteration:={args.samples_per_iteration}")
+        executor.append(f"samples_per_policy:={args.samples_per_iteration}")
     overrides = {
         "hand_driver": [f"backend:={args.backend}", "timing_mode:=lockstep", f"seed:={args.seed}"],
         "sample_collector": [f"output_dir:={out}", "run_name:=episodes"],
         "learner": learner,
-        "policy_executor": [f"seed:={args.seed}"],
+        "policy_executor": executor,
     }
     overrides = {node: [x for kv in vals for x in ("-p", kv)] for node, vals in overrides.items()}
     (out / "progress.csv").unlink(missing_ok=True)

@@ -54,9 +54,10 @@ QOS_STREAM = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
-#: episode summaries and learner progress: rare, must not be lost, late joiners may catch up
+#: episode summaries and learner progress: rare, must not be lost, late joiners may catch up.
+#: Deep: a learner busy with an iteration for seconds must find every episode announced meanwhile.
 QOS_EVENTS = QoSProfile(
-    depth=100,
+    depth=5000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST,

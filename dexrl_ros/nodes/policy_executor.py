@@ -20,7 +20,8 @@ import numpy as np
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, PolicyParams, SafetyStatus, TaskState
+from dexrl_msgs.msg import (BioTacArray, FingertipCommand, FingertipState, LearnerProgress, PolicyParams,
+                            SafetyStatus, TaskState)
 from dexrl_msgs.srv import ResetEpisode
 from dexrl_ros.execution import EpisodeRunner, Observation
 from dexrl_ros.learning.policy import GaussianPolicy
@@ -43,6 +44,11 @@ PARAMS = (
     Param("require_policy_dims", [3, 2], "Expected (state dim, action dim) of a received policy.", length=2,
           read_only=True),
     Param("reset_retry", 0.2, "Retry period of a failed or unanswered reset [s].", 0.01, 10.0),
+    Param("samples_per_policy", 0, "After this many samples under one policy, wait for the learner's next policy "
+          "before the next episode (the thesis's collect -> evaluate -> improve cycle); 0: never wait. "
+          "Set it to the learner's samples_per_iteration.", 0, 10**8),
+    Param("policy_wait_timeout", 120.0, "Go on with the current policy after waiting this long for a new one [s].",
+          0.1, 86400.0),
 )
 
 
@@ -67,10 +73,14 @@ class PolicyExecutor(Node):
         self.resetting = False
         self.reset_started = 0.0
         self.rejected = 0
+        self.samples_under_policy = 0
+        self.waiting_since = None  # monotonic time since when the executor waits for a new policy
+        self.learner_converged = False
 
         self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
         self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
         self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
+        self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
         self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
         self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, common.QOS_STREAM)
@@ -108,10 +118,19 @@ class PolicyExecutor(Node):
             return
         first = self.runner.policy is None
         self.runner.set_policy(policy)
+        self.samples_under_policy = 0
         self.get_logger().info(f"policy '{policy.policy_id}' (iteration {policy.iteration}, "
                                f"tr(Sigma)={policy.trace_sigma():.3g}) in force")
-        if first:
+        if first or self.waiting_since is not None:
+            self.waiting_since = None
             self._begin_reset()
+
+    def _on_progress(self, msg):
+        if msg.converged:
+            self.learner_converged = True
+            if self.waiting_since is not None:
+                self.waiting_since = None
+                self._begin_reset()
 
     def _on_safety(self, msg):
         self.safety = msg
@@ -150,6 +169,7 @@ class PolicyExecutor(Node):
             self._episode_over()
             return
         res = self.runner.on_frame(obs)
+        self.samples_under_policy += sum(1 for s in res.samples if not (s.terminal or s.truncated))
         if res.action is not None:
             cmd = FingertipCommand(seq=seq, episode_id=self.runner.episode_id, step=self.runner.step - 1,
                                    mode=FingertipCommand.MODE_RELATIVE)
@@ -197,6 +217,12 @@ class PolicyExecutor(Node):
         if n and self.episodes_done >= n:
             self.get_logger().info(f"{self.episodes_done} episodes done; stopping")
             self.shutdown_requested = True
+            return
+        spp = self.params["samples_per_policy"]
+        if spp and self.samples_under_policy >= spp and not self.learner_converged:
+            self.waiting_since = time.monotonic()
+            self.get_logger().info(f"{self.samples_under_policy} samples under '{self.runner.policy.policy_id}': "
+                                   "waiting for the learner's next policy")
             return
         self._begin_reset()
 
@@ -276,6 +302,11 @@ class PolicyExecutor(Node):
             self._try_frame(seq)
 
     def _on_timer(self):
+        if self.waiting_since is not None and time.monotonic() - self.waiting_since > self.params["policy_wait_timeout"]:
+            self.get_logger().warning("no new policy in time; going on with the current one")
+            self.waiting_since = None
+            self.samples_under_policy = 0
+            self._begin_reset()
         if not self.resetting or self._reset_pending or self._safety_pending:
             return
         if not self._reset_seq_done:

@@ -32,6 +32,7 @@ def probe(rclpy_context):
 
 
 def graph(procs, env, tmp, learner_params, backend="kinematic"):
+    spi = learner_params["samples_per_iteration"]
     bags = tmp / "bags"
     procs.append(NodeProcess("safety_monitor", env, tmp, "safety_monitor.yaml"))
     procs.append(NodeProcess("hand_driver", env, tmp, "hand_driver.yaml", {"backend": backend, "seed": 1}))
@@ -39,7 +40,7 @@ def graph(procs, env, tmp, learner_params, backend="kinematic"):
                              {"output_dir": str(bags), "run_name": "run"}))
     learner = NodeProcess("learner", env, tmp, "learner.yaml", dict(learner_params))
     procs.append(learner)
-    procs.append(NodeProcess("policy_executor", env, tmp, "policy_executor.yaml", {"seed": 2, "reset_seed": 5}))
+    procs.append(NodeProcess("policy_executor", env, tmp, "policy_executor.yaml", {"seed": 2, "reset_seed": 5, "samples_per_policy": spi}))
     return learner
 
 
