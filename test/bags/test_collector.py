@@ -128,3 +128,42 @@ def test_collector_writes_episode_bags(rclpy_context, ros_env, tmp_path):
         assert bag.topics["/task_state"].count == 25
     print(out)
     assert "us/message" in out
+
+
+def test_collector_killed_mid_episode(rclpy_context, ros_env, tmp_path):
+    """SIGKILL while an episode is open: the finished episode is complete and readable, the
+    open one is left as a .partial folder that readers ignore (with a warning)."""
+    from dexrl_ros.bags.transitions import transitions_from_bag
+
+    node = Node("collector_kill_test", context=rclpy_context)
+    pub = node.create_publisher(TaskState, "/task_state", QOS_STREAM)
+    tact = node.create_publisher(BioTacArray, "/tactile", QOS_STREAM)
+    summaries = []
+    node.create_subscription(EpisodeSummary, "/episodes", summaries.append, QOS_EVENTS)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    proc = subprocess.Popen([str(ROOT / ".venv/bin/sample_collector"), "--ros-args", "-p", f"output_dir:={tmp_path}",
+                             "-p", "run_name:=run"], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        assert _spin_until(executor, lambda: pub.get_subscription_count() > 0 and tact.get_subscription_count() > 0,
+                           30, proc)
+        _spin_until(executor, lambda: False, 1.0)
+        msgs = synth.episode_messages(0, 20, "terminal") + synth.episode_messages(1, 30, None, t0_ns=2 * 10**18)
+        for topic, _, data in msgs[: len(msgs) - 60]:
+            if topic in ("/task_state", "/tactile"):
+                (pub if topic == "/task_state" else tact).publish(data)
+        assert _spin_until(executor, lambda: len(summaries) >= 1, 20, proc)
+        run = tmp_path / "run"
+        assert _spin_until(executor, lambda: (run / ".episode_000001.partial").exists(), 10, proc)
+        _spin_until(executor, lambda: False, 0.3)
+    finally:
+        proc.kill()
+        proc.communicate(timeout=20)
+        executor.shutdown()
+        node.destroy_node()
+    assert sorted(p.name for p in run.iterdir()) == [".episode_000001.partial", "episode_000000"]
+    report = Report()
+    t = transitions_from_bag(run, report=report)
+    assert len(t) == 19 and t.terminal[-1] and [e.episode_id for e in t.episodes] == [0]
+    assert any(".episode_000001.partial" in w for w in report.warnings)
