@@ -67,8 +67,9 @@ stabilisation:
     regularisation: search
     lambda_log10_bounds: [-6.0, 4.0]
     test_fraction: 0.5
-    max_iterations: 30
-    sigma_trace_tol: 1.0e-6
+    max_iterations: 15             # cap (our choice; the thesis converges after ≈10)
+    sigma_trace_tol: 1.0e-4        # "tr(Σ) ≈ 0": 0.5% of tr(Σ0) = 0.02 (our choice; reached after ≈10
+                                   # iterations on the kinematic hand, in-process measurement)
     reps_max_samples: 20000
   steps_per_episode: 100
   samples_per_iteration: 2000      # |D_train| = 2000
