@@ -5,6 +5,8 @@
   ``MUJOCO_GL=egl``, or ``osmesa``, on a machine without a display; EGL is the default here).
 - ``dexrl sim trace [--backend mujoco|kinematic] [--seed N] [--out PNG] [--policy random|hold|pcontrol]
   [--config YAML]``: run one episode and plot pressure, distance and actions over time.
+- ``dexrl sim pressure [--out PNG]``: Fig 4.4, the kinematic pressure model next to the MuJoCo
+  hand's measured avg(p) over the tip distance.
 - ``dexrl sim widths [--backend ...] [--policy pcontrol|random|hold] [--episodes N]
   [--widths 20,25,...]``: one fixed policy on several object widths (returns, end reasons).
 """
@@ -32,6 +34,11 @@ def register(subparsers):
                    help="random actions, zero actions, or a simple proportional stabiliser")
     t.add_argument("--config", default=None)
     t.set_defaults(func=cmd_trace)
+    pc = sub.add_parser("pressure", help="Fig 4.4: kinematic pressure model vs the MuJoCo hand's avg(p) over tip distance")
+    pc.add_argument("--out", default="sim_pressure.png")
+    pc.add_argument("--seed", type=int, default=0)
+    pc.add_argument("--config", default=None)
+    pc.set_defaults(func=cmd_pressure)
     wd = sub.add_parser("widths", help="one fixed policy on several object widths: returns and end reasons")
     wd.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
     wd.add_argument("--policy", default="pcontrol", choices=("random", "hold", "pcontrol"))
@@ -66,6 +73,19 @@ def cmd_render(args):
         )
         return 1
     print(f"wrote {args.out} ({info})")
+    return 0
+
+
+def cmd_pressure(args):
+    from .render import pressure_curve_png
+
+    try:
+        _mkdir_for(args.out)
+        note = pressure_curve_png(args.out, config=args.config, seed=args.seed)
+    except ValueError as exc:
+        print(f"dexrl sim pressure: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out} ({note})")
     return 0
 
 

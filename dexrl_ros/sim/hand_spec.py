@@ -330,6 +330,24 @@ PINCH_GAP = 0.030 + 2 * BIOTAC_RADIUS
 THUMB_BASE_POS, THUMB_BASE_ROT = _thumb_base_pose()
 
 
+def _contact_offset():
+    """Tip-point distance minus object width at first contact in the nominal pinch (m).
+
+    Index BioTac (pad facing -z): its radius; thumb BioTac (tilted THUMB_TILT): the support of
+    its ellipsoid (semi-axes r, r, r + half length) along +z; plus the 0.5 mm contact margin.
+    """
+    a = (BIOTAC_RADIUS, BIOTAC_RADIUS, BIOTAC_RADIUS + BIOTAC_HALF_LENGTH)
+    axis_z = math.sin(THUMB_TILT)  # z-component of the thumb's long axis
+    perp_z = math.cos(THUMB_TILT)
+    thumb = math.sqrt((a[2] * axis_z) ** 2 + (a[0] * perp_z) ** 2)
+    return BIOTAC_RADIUS + thumb + BIOTAC_MARGIN
+
+
+BIOTAC_MARGIN = 0.0005
+#: dz (= tip distance at dx = 0) at first contact = object width + CONTACT_OFFSET (~ 22 mm)
+CONTACT_OFFSET = _contact_offset()
+
+
 def _thumb_chain():
     I3 = np.eye(3)
     return Chain(

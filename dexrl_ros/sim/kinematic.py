@@ -12,7 +12,8 @@ biased and noisy execution (Fig 4.5):
 The pressure is a function of the thumb-index tip distance d = |(dx, dz)| alone, linear in four
 segments (Fig 4.4, ``task.kinematic_pressure``): over-pressure plateau I, steep rise II, the
 optimum p_d at the II/III border, gentle rise III, no contact IV. First contact is at
-d0 = object width + 2 BioTac radii. Index and thumb (and the middle finger, which mimics the
+d0 = object width + ``hand_spec.CONTACT_OFFSET`` (~22 mm: index BioTac radius + the tilted
+thumb BioTac's extent + contact margin, the same geometry as the MuJoCo hand). Index and thumb (and the middle finger, which mimics the
 index) get that pressure, the ring finger none; the BioTac model then adds its noise and the
 other channels. The contact direction fed to the electrode model is the direction to the
 opposing tip expressed in the nominal pinch orientation of the sensor.
@@ -26,7 +27,7 @@ from . import hand_spec, task
 from .backend import HandBackend, HandObservation, PinchController
 from .biotac import BioTacModel
 
-CONTACT_OFFSET = 2.0 * hand_spec.BIOTAC_RADIUS
+CONTACT_OFFSET = hand_spec.CONTACT_OFFSET  # first contact at d0 = width + ~22 mm, as on the MuJoCo hand
 
 
 class KinematicBackend(HandBackend):

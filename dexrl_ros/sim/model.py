@@ -133,7 +133,7 @@ def model_xml(cfg, object_width=None):
     <default class="link"><geom contype="2" conaffinity="0"/></default>
     <default class="biotac">
       <geom contype="4" conaffinity="5" condim="4" friction="{fr} 0.003 0.0001" solref="0.01 1"
-            solimp="0.9 0.95 0.002" margin="0.0005" rgba="0.85 0.72 0.45 1"/>
+            solimp="0.9 0.95 0.002" margin="{hs.BIOTAC_MARGIN}" rgba="0.85 0.72 0.45 1"/>
     </default>
     <default class="object">
       <geom contype="1" conaffinity="5" condim="4" friction="{fr} 0.003 0.0001" rgba="0.2 0.45 0.85 1"/>

@@ -174,7 +174,7 @@ class MujocoBackend(HandBackend):
         jitter = rng.uniform(-0.002, 0.002, size=2)
         q0 = hs.nominal_posture()
         # open pinch around the centre, object at the centre (the BioTacs clear it by ~3 mm)
-        dz_open = w + 0.022 + 0.006
+        dz_open = w + hs.CONTACT_OFFSET + 0.006
         ti, tt = self.ctrl.reset_targets(dx0, dz_open, jitter)
         center = 0.5 * (ti + tt)
         self.ctrl.set_posture(q0)

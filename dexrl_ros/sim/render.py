@@ -179,3 +179,78 @@ def width_sweep(backend="mujoco", widths=(0.02, 0.025, 0.03, 0.035, 0.04, 0.045)
     finally:
         env.close()
     return rows
+
+
+def pressure_curve_png(path, config=None, seed=0):
+    """Fig 4.4: the kinematic backend's pressure model avg(p)(d), with the MuJoCo hand's measured
+    avg(p) over the commanded tip distance (the distance of the position controllers' tip
+    targets, which the kinematic model's tips are) and over the measured tip distance (closing and
+    re-opening the pinch at dx ~ 0)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .kinematic import CONTACT_OFFSET
+    from .mujoco_backend import MujocoBackend
+
+    cfg = load_config(config)
+    w = cfg["object"]["width"]
+    d0 = w + CONTACT_OFFSET
+    ds = np.linspace(d0 - 0.0075, d0 + 0.003, 400)
+    ps = [task.kinematic_pressure(d, w, cfg, CONTACT_OFFSET) for d in ds]
+    hand = MujocoBackend(cfg)
+    obs = hand.reset(seed=seed)
+    # bring dx to ~0 first, then close and open in 0.1 mm steps, holding each level 5 periods
+    for _ in range(40):
+        a1 = float(np.clip(-obs.relative_tip[0] / cfg["task"]["action_scale"] * 0.3, -0.1, 0.1))
+        obs = hand.step(np.array([a1, 0.0]))
+    rec = []
+
+    def hold_and_record(direction):
+        nonlocal obs
+        obs = hand.step(np.array([0.0, direction * 0.02]))  # 0.1 mm of dz
+        for _ in range(4):
+            obs = hand.step(np.zeros(2))
+        rel_t = hand.ctrl.tip_index - hand.ctrl.tip_thumb
+        p = task.avg_pressure(obs.pressure)
+        rec.append((float(np.hypot(*obs.relative_tip)), p, direction, float(np.hypot(rel_t[0], rel_t[2]))))
+        return p
+
+    # open until the grip is light (still touching), close to near the emergency level, open again
+    # until the pinch is about to lose the object
+    for _ in range(60):
+        if hold_and_record(+1.0) < 15.0:
+            break
+    rec.clear()
+    for _ in range(80):
+        if hold_and_record(-1.0) > 0.9 * cfg["task"]["emergency_pressure"]:
+            break
+    for _ in range(80):
+        if hold_and_record(+1.0) < 8.0:
+            break
+    hand.close()
+    rec = np.array(rec)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.plot(1000 * ds, ps, "k", lw=2, label="kinematic model (Fig 4.4)")
+    for seg, x, txt in (("I", d0 - 0.0065, "I"), ("II", d0 - 0.004, "II"), ("III", d0 - 0.0015, "III"), ("IV", d0 + 0.001, "IV")):
+        ax.text(1000 * x, cfg["kinematic"]["p_max"] * 1.05, txt, ha="center", fontsize=11)
+    closing = rec[rec[:, 2] < 0]
+    opening = rec[rec[:, 2] > 0]
+    ax.plot(1000 * closing[:, 3], closing[:, 1], "o", ms=3, color="tab:blue", label="MuJoCo, vs commanded d (closing)")
+    ax.plot(1000 * opening[:, 3], opening[:, 1], "o", ms=3, mfc="none", color="tab:blue", label="MuJoCo, vs commanded d (opening)")
+    ax.plot(1000 * rec[:, 0], rec[:, 1], ".", ms=2, color="tab:orange", label="MuJoCo, vs measured tip d")
+    ax.axhline(cfg["task"]["p_desired"], color="g", ls="--", lw=1, label="p_d")
+    ax.axhline(cfg["task"]["emergency_pressure"], color="r", ls=":", lw=1, label="emergency")
+    ax.set_xlabel("distance d between index and thumb tips (mm)")
+    ax.set_ylabel("avg(p) (counts above baseline)")
+    ax.set_title(f"pressure vs tip distance, {1000 * w:.0f} mm object", fontsize=10)
+    ax.set_ylim(-10, cfg["kinematic"]["p_max"] * 1.15)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return (
+        f"{len(rec)} MuJoCo points, measured d {1000 * rec[:, 0].min():.1f}..{1000 * rec[:, 0].max():.1f} mm, "
+        f"commanded d {1000 * rec[:, 3].min():.1f}..{1000 * rec[:, 3].max():.1f} mm, model d0 {1000 * d0:.1f} mm"
+    )
