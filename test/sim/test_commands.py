@@ -38,3 +38,15 @@ def test_render_writes_png(tmp_path):
 def test_bad_backend_is_a_usage_error(tmp_path):
     res = _run(["trace", "--backend", "bullet"], tmp_path)
     assert res.returncode == 2 and "bullet" in res.stderr
+
+
+def test_pressure_curve_and_width_sweep(tmp_path):
+    out = tmp_path / "p.png"
+    res = _run(["pressure", "--out", str(out)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert _is_png(out) and "MuJoCo points" in res.stdout
+    res = _run(["widths", "--backend", "kinematic", "--episodes", "2", "--widths", "20,40"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "20.0" in res.stdout and "40.0" in res.stdout
+    res = _run(["widths", "--backend", "kinematic", "--widths", "80"], tmp_path)
+    assert res.returncode == 2 and "object_width" in res.stderr
