@@ -111,14 +111,16 @@ def test_collector_writes_episode_bags(rclpy_context, ros_env, tmp_path):
         assert [m.step for m in ts] == list(range(40)) and ts[-1].terminal
         n0 = {t: i.count for t, i in bag.topics.items()}
     # mcap + mcap_ros2 decoder
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     counts = {}
     last = None
-    for m in read_ros2_messages(str(run / "episode_000000" / "episode_000000.mcap")):
-        counts[m.channel.topic] = counts.get(m.channel.topic, 0) + 1
-        if m.channel.topic == "/task_state":
-            last = m.ros_msg
+    with open(run / "episode_000000" / "episode_000000.mcap", "rb") as f:
+        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/task_state":
+                last = msg
     assert counts == {t: n for t, n in n0.items() if n} and counts["/task_state"] == 40
     assert last.terminal and last.reward == synth.TERMINAL_COST
     # the metadata.yaml a `ros2 bag info` reads
