@@ -56,11 +56,16 @@ SHELL := /bin/bash
 test: setup
 	$(VPY) -m pytest -q $(PYTEST_ARGS)
 
+DEMO_ARGS ?=
+
 demo: setup
-	$(VENV)/bin/dexrl demo
+	$(VENV)/bin/dexrl demo $(DEMO_ARGS)
 
 bench: setup
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(VPY) $$b || exit 1; done
+
+faults: setup
+	$(VENV)/bin/dexrl faults run --full
 
 clean:
 	rm -rf build
