@@ -68,7 +68,8 @@ def cmd_render(args):
     except Exception as exc:  # GL context problems are environment issues, say what to do
         print(
             f"dexrl sim render: offscreen rendering failed ({type(exc).__name__}: {exc}).\n"
-            "Set MUJOCO_GL=egl (needs libegl1 + libgl1-mesa-dri) or MUJOCO_GL=osmesa (needs libosmesa6).",
+            "Set MUJOCO_GL=egl (Debian: apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0)\n"
+            "or MUJOCO_GL=osmesa (apt-get install -y libosmesa6).",
             file=sys.stderr,
         )
         return 1
