@@ -268,6 +268,9 @@ class Bag:
             except Exception as exc:  # truncated / corrupt: keep what was complete
                 err = exc
         if err is not None and not (schemas or channels or messages):
+            if type(err).__name__ == "EndOfFile":
+                raise BagError(f"{f}: truncated before its first complete chunk ({size} bytes; a crash while "
+                               "writing?): nothing to read")
             raise BagError(f"{f}: not a readable MCAP file ({type(err).__name__}: {err})")
         if err is None:
             self.report.warn(f, f"rosbags could not open it ({first_error}); read record by record")
