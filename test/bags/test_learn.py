@@ -76,3 +76,41 @@ def test_learn_bad_paths(tmp_path, capsys):
     assert dexrl(["learn", "--bags", str(tmp_path / "nope")]) == 1
     err = capsys.readouterr().err
     assert "nope: no such file or folder" in err and "Traceback" not in err
+
+
+def test_learn_publishes_policy(rclpy_context, ros_env, tmp_path):
+    import subprocess
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from dexrl_msgs.msg import PolicyParams
+    from dexrl_ros.nodes.common import QOS_LATCHED
+
+    cfg = tmp_path / "learning.yaml"
+    cfg.write_text(SMALL)
+    node = Node("learn_publish_listener", context=rclpy_context)
+    got = []
+    node.create_subscription(PolicyParams, "/policy", got.append, QOS_LATCHED)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    ref = HERE.parents[1] / "test" / "data" / "reference_run"
+    proc = subprocess.Popen([str(HERE.parents[1] / ".venv/bin/dexrl"), "learn", "--bags", str(ref), "--config", str(cfg),
+                             "--checkpoint", str(tmp_path / "ck.npz"), "--publish", "--publish-wait", "20"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not got and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            if proc.poll() is not None:  # publisher gone: a last chance for data on the way
+                end = time.monotonic() + 1.0
+                while not got and time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                break
+    finally:
+        out = proc.communicate(timeout=30)[0]
+        executor.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, out
+    assert got and got[-1].policy_id == "offline/it1" and got[-1].action_dim == 2, out
