@@ -13,4 +13,4 @@ policy_executor:
     require_policy_dims: [3, 2]
     reset_retry: 0.2             # [s]
     samples_per_policy: 2000     # = the learner's samples_per_iteration: collect, then wait for the new policy
-    policy_wait_timeout: 120.0   # [s] then go on with the current policy
+    policy_wait_timeout: 60.0    # [s] then go on with the current policy

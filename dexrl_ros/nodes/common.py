@@ -49,10 +49,18 @@ QOS_LATCHED = QoSProfile(
 #: the per-step data path (sensor frames, commands, task states): reliable, so that lockstep
 #: never loses a step, with a queue deep enough for a slow recorder
 QOS_STREAM = QoSProfile(
-    depth=200,
+    depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
+)
+#: the learning data (task states): reliable and KEEP_ALL on both ends, so a recorder that stalls
+#: for a moment slows the executor down instead of losing samples (KEEP_LAST overwrote
+#: unacknowledged task states: a whole episode went missing in a loaded demo run)
+QOS_SAMPLES = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_ALL,
 )
 #: episode summaries and learner progress: rare, must not be lost, late joiners may catch up.
 #: Deep: a learner busy with an iteration for seconds must find every episode announced meanwhile.

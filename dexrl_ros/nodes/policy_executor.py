@@ -47,7 +47,7 @@ PARAMS = (
     Param("samples_per_policy", 0, "After this many samples under one policy, wait for the learner's next policy "
           "before the next episode (the thesis's collect -> evaluate -> improve cycle); 0: never wait. "
           "Set it to the learner's samples_per_iteration.", 0, 10**8),
-    Param("policy_wait_timeout", 120.0, "Go on with the current policy after waiting this long for a new one [s].",
+    Param("policy_wait_timeout", 60.0, "Go on with the current policy after waiting this long for a new one [s].",
           0.1, 86400.0),
 )
 
@@ -77,7 +77,7 @@ class PolicyExecutor(Node):
         self.waiting_since = None  # monotonic time since when the executor waits for a new policy
         self.learner_converged = False
 
-        self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+        self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_SAMPLES)
         self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
         self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
         self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)

@@ -14,8 +14,8 @@ import time
 
 from rclpy.node import Node
 
-from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_STREAM, TOPIC_COMMAND, TOPIC_EPISODES,
-                                    TOPIC_FINGERTIPS, TOPIC_JOINT_STATES, TOPIC_POLICY, TOPIC_SAFETY,
+from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, TOPIC_COMMAND,
+                                    TOPIC_EPISODES, TOPIC_FINGERTIPS, TOPIC_JOINT_STATES, TOPIC_POLICY, TOPIC_SAFETY,
                                     TOPIC_TACTILE, TOPIC_TASK_STATE, Param, ParameterError, declare_params,
                                     run_node)
 
@@ -92,7 +92,8 @@ class Collector(Node):
         self.cb_ns = 0
         self.subs = [
             self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
-                                     QOS_LATCHED if is_latched else QOS_STREAM, raw=True)
+                                     QOS_LATCHED if is_latched else
+                                     (QOS_SAMPLES if topic == task_topic else QOS_STREAM), raw=True)
             for topic, msgtype, is_latched in wanted
         ]
         self.pub = self.create_publisher(EpisodeSummary, self.p["episodes_topic"], QOS_EVENTS)
