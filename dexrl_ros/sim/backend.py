@@ -82,19 +82,33 @@ class PinchController:
         self.bound = float(cfg["task"]["action_bound"])
 
     def set_posture(self, q):
+        self._since_sync = 0
         self.q = np.clip(np.array(q, float), self.ranges[:, 0], self.ranges[:, 1])
         self.q[4:8] = self.q[0:4]
         self.tip_index = self.index.fk(self.q[0:4])
         self.tip_thumb = self.thumb.fk(self.q[12:16])
 
+    #: with exact tip re-reading, a full forward-kinematics pass every this many solves; in
+    #: between, the first-order prediction tip + J dq of the IK step (error O(dq^2))
+    RESYNC_EVERY = 10
+
     def solve(self, tip_index, tip_thumb, iters=None, exact=True):
         """Move the joint targets towards the given tip targets; returns the new targets (16,).
 
-        exact=True re-reads the tip targets from the joint targets (forward kinematics); with
-        exact=False the given tip targets are kept as they are (the kinematic backend's fast path:
-        the tips move exactly as commanded, the joints follow by warm-started DLS iterations).
+        exact=True re-reads the tip targets from the joint targets (forward kinematics, or its
+        first-order prediction between resyncs); with exact=False the given tip targets are kept
+        as they are (the kinematic backend's fast path: the tips move exactly as commanded, the
+        joints follow by warm-started DLS iterations).
         """
         n = self.iters if iters is None else iters
+        if exact:
+            self._since_sync = getattr(self, "_since_sync", 0) + 1
+            if self._since_sync < self.RESYNC_EVERY:
+                self.q[0:4], self.tip_index = self.index.ik(self.q[0:4], tip_index, iters=n, predict=True)
+                self.q[12:16], self.tip_thumb = self.thumb.ik(self.q[12:16], tip_thumb, iters=n, predict=True)
+                self.q[4:8] = self.q[0:4]
+                return self.q
+            self._since_sync = 0
         self.q[0:4] = self.index.ik(self.q[0:4], tip_index, iters=n)
         self.q[12:16] = self.thumb.ik(self.q[12:16], tip_thumb, iters=n)
         self.q[4:8] = self.q[0:4]

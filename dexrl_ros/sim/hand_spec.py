@@ -173,10 +173,12 @@ class Chain:
     def clip(self, q):
         return np.clip(q, self.ranges[:, 0], self.ranges[:, 1])
 
-    def ik(self, q0, target, iters=1, damping=0.01):
+    def ik(self, q0, target, iters=1, damping=0.01, predict=False):
         """Damped least-squares IK: ``iters`` steps from ``q0`` towards tip ``target``.
 
         dq = J^T (J J^T + damping^2 I)^-1 e, clipped to the joint ranges after every step.
+        predict=True also returns the first-order prediction tip + J dq of the final tip
+        position (error O(dq^2), saves a forward-kinematics pass).
         """
         q = [float(v) for v in q0]
         gx, gy, gz = float(target[0]), float(target[1]), float(target[2])
@@ -209,9 +211,18 @@ class Chain:
             yx = (c00 * ex + c01 * ey + c02 * ez) / det
             yy = (c01 * ex + c11 * ey + c12 * ez) / det
             yz = (c02 * ex + c12 * ey + c22 * ez) / det
+            q_before = q[:] if predict else None
             for i in range(4):
                 v = q[i] + J[3 * i] * yx + J[3 * i + 1] * yy + J[3 * i + 2] * yz
                 q[i] = lo[i] if v < lo[i] else (hi[i] if v > hi[i] else v)
+        if predict:
+            px, py, pz = tip
+            for i in range(4):
+                dq = q[i] - q_before[i]
+                px += J[3 * i] * dq
+                py += J[3 * i + 1] * dq
+                pz += J[3 * i + 2] * dq
+            return np.array(q), np.array([px, py, pz])
         return np.array(q)
 
 
