@@ -15,7 +15,7 @@ Finger dimensions are the published Allegro V4 values (base->proximal 0.0164 m, 
 medial 0.0384 m, distal->tip 0.0267 m, finger spacing +-0.0435 m). The Allegro thumb is mounted on
 the palm's back and wraps around; its link lengths are the public description's (0.0177, 0.0514,
 0.0423 m, metacarpal offset 0.0485 m), while the base pose of the thumb is chosen here so that
-the nominal pinch posture (index over thumb, in front of the palm) lies in the middle of the
+the nominal pinch posture (index over thumb, in front of the palm) lies well inside the
 thumb's joint ranges.
 """
 
@@ -288,7 +288,7 @@ def _finger_chain(name, y, first_joint):
 # long axis z, joints 14/15 flex about y (tip -> +x side, the pad side). The base frame's pose in
 # the palm (THUMB_BASE_POS, THUMB_BASE_ROT) is computed below from the nominal pinch posture.
 THUMB_AXES = ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
-#: nominal joint postures of the pinch (middle of the useful ranges)
+#: nominal joint postures of the pinch (well inside the joint ranges, with reach in every direction)
 INDEX_PINCH_Q = np.array([0.0, 0.3, 0.75, 0.52])
 THUMB_PINCH_Q = np.array([0.9, 0.4, 0.4, 0.4])
 THUMB_TILT = 1.0  # rad, see _thumb_base_pose
