@@ -16,6 +16,8 @@ COMMAND_MODULES = (
     "dexrl_ros.launcher",  # dexrl launch ...
     "dexrl_ros.offline.commands",  # dexrl learn ..., dexrl bag ...
     "dexrl_ros.demo",  # dexrl demo
+    "dexrl_ros.faults.commands",  # dexrl faults run
+    "dexrl_ros.evaluate",  # dexrl evaluate
 )
 
 
