@@ -9,7 +9,8 @@ Compared with one bare numpy GEMM Phi^T (Phi - gamma Phi') on the same, precompu
 Peak RSS is measured in fresh subprocesses for N = 20 000 and N = 200 000 (the samples arrive in
 batches of 20 000, as at a learner node; AC-REPS uses the latest <= 20 000 samples).
 
-Usage:  PYTHONPATH=. .venv/bin/python benchmarks/bench_learner.py [--repeats 3]
+Usage:  PYTHONPATH=. .venv/bin/python benchmarks/bench_learner.py [--repeats 5] [--threads 1]
+Timings are the minimum over the repeats, update and GEMM interleaved (the machine may be shared).
 The last line of output is one JSON object with keys update_s, gemm_s, ratio_to_gemm,
 peak_rss_mb_20k, peak_rss_mb_200k.
 """
@@ -97,11 +98,14 @@ def worker(n, repeats, with_gemm):
     print(json.dumps(out))
 
 
-def run_worker(n, repeats, with_gemm):
+def run_worker(n, repeats, with_gemm, threads=None):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(n), "--repeats", str(repeats)]
     if with_gemm:
         cmd.append("--gemm")
     env = dict(os.environ)
+    if threads:
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env[var] = str(threads)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
@@ -111,14 +115,16 @@ def run_worker(n, repeats, with_gemm):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="timing repeats (minimum is reported)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="BLAS threads in the measuring subprocesses (default: inherit the environment)")
     ap.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--gemm", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker is not None:
         worker(args.worker, args.repeats, args.gemm)
         return
-    small = run_worker(20000, args.repeats, True)
-    big = run_worker(200000, 1, False)
+    small = run_worker(20000, args.repeats, True, args.threads)
+    big = run_worker(200000, 1, False, args.threads)
     print(f"N=20000, D={small['D']}: update {small['update_s']:.3f} s (LSTD+lambda+AC-REPS part "
           f"{small['iterate_s']:.3f} s, features alone {small['features_s']:.3f} s); "
           f"bare GEMM Phi^T(Phi - g Phi') {small['gemm_s']:.3f} s; chosen lambda {small['lam']:.3g}")
