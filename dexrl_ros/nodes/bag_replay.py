@@ -33,7 +33,8 @@ PARAMS = (
     Param("remap", "", "Comma-separated recorded:=published topic renames, e.g. "
           "'/tactile:=/replay/tactile'.", read_only=True),
     Param("wait_for_subscribers", 0, "Before playing, wait until every played topic has this many "
-          "subscribers (messages published before a match are lost).", low=0, high=1000, read_only=True),
+          "subscribers, then 1 s more for their side of the discovery (messages published before a "
+          "match are lost).", low=0, high=1000, read_only=True),
     Param("wait_timeout", 10.0, "Longest wait for subscribers [s]; then play anyway (with a warning).",
           low=0.0, read_only=True),
 )
@@ -130,7 +131,7 @@ class Replay(Node):
         deadline = time.monotonic() + self.p["wait_timeout"]
         while not self.stop.is_set():
             if all(p.get_subscription_count() >= n for p in self.pubs.values()):
-                self.stop.wait(0.25)  # discovery is asymmetric: let the readers match us too
+                self.stop.wait(1.0)  # discovery is asymmetric: let the readers match us too
                 return
             if time.monotonic() > deadline:
                 missing = [t for t, p in self.pubs.items() if p.get_subscription_count() < n]
