@@ -221,3 +221,36 @@ def test_executor_switches_policy_and_rejects_malformed(procs, probe, ros_env, t
     out = ex.output()
     assert "rejected policy 'C'" in out and "not positive definite" in out
     assert "rejected policy 'D'" in out and "theta_mu" in out
+
+
+def test_namespaces_keep_two_hands_apart(procs, probe, ros_env, tmp_path):
+    one = probe.subscribe(BioTacArray, "/hand1/tactile", common.QOS_STREAM)
+    two = probe.subscribe(BioTacArray, "/hand2/tactile", common.QOS_STREAM)
+    bare = probe.subscribe(BioTacArray, "/tactile", common.QOS_STREAM)
+    for ns, width in (("/hand1", 0.025), ("/hand2", 0.035)):
+        start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml",
+              dict(KIN, timing_mode="realtime", require_monitor=False, object_width=width), ros_args=["-r", f"__ns:={ns}"])
+    for ns in ("/hand1", "/hand2"):
+        probe.subscribe(FingertipState, f"{ns}/fingertips", common.QOS_STREAM)
+    probe.wait_for(lambda: len(one) > 10 and len(two) > 10, 20, "both hands")
+    probe.spin_for(0.3)
+    assert not bare, "nothing on the un-namespaced topic"
+    for ns, width in (("/hand1", 0.025), ("/hand2", 0.035)):
+        assert probe.inbox[f"{ns}/fingertips"][-1][1].object_width == pytest.approx(width)
+
+
+def test_dx_desired_is_a_live_parameter(procs, probe, ros_env, tmp_path):
+    states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+    pub = probe.node.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
+    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", KIN)
+    start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", {"explore": False})
+    pub.publish(policy_to_msg(_const_policy([0.0, 0.0], "Z")))
+    probe.wait_for(lambda: len(states) > 10, 30, "samples")
+    assert {m.dx_desired for _, m in states} == {0.0}
+    set_param(probe, "policy_executor", "dx_desired", 0.004)
+    n = len(states)
+    probe.wait_for(lambda: len(states) > n + 10, 10, "more samples")
+    later = [m for _, m in states[n + 3:]]
+    assert later and all(m.dx_desired == pytest.approx(0.004) for m in later)
+    assert all(m.state_raw[2] == pytest.approx(0.004) for m in later)
