@@ -83,3 +83,33 @@ def test_middle_mimics_index(backend):
         obs = hand.step(np.array([0.05, -0.05]))
     np.testing.assert_allclose(obs.joint_targets[4:8], obs.joint_targets[0:4])
     hand.close()
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_observation_contract(backend):
+    """The fields the ROS hand driver copies into messages: names, shapes, dtypes, units."""
+    from dexrl_ros.sim import hand_spec
+
+    hand = make_backend(backend, load_config())
+    calls = (lambda: hand.reset(seed=0), lambda: hand.step(np.array([0.01, -0.01])), hand.open_grip)
+    for call in calls:
+        obs = call()
+        assert obs is hand.observation()
+        assert list(obs.joint_names) == [f"joint_{i}.0" for i in range(16)]
+        for name in ("joint_positions", "joint_velocities", "joint_efforts", "joint_targets"):
+            v = getattr(obs, name)
+            assert v.shape == (16,) and v.dtype == np.float64 and np.all(np.isfinite(v))
+        assert obs.fingertip_positions.shape == (4, 3) and obs.relative_tip.shape == (2,)
+        np.testing.assert_allclose(
+            obs.relative_tip, obs.fingertip_positions[0, [0, 2]] - obs.fingertip_positions[3, [0, 2]]
+        )
+        for name, shape in (("pdc", (4,)), ("tdc", (4,)), ("tac", (4,)), ("pac", (4, 22)), ("electrodes", (4, 19))):
+            v = getattr(obs, name)
+            assert v.shape == shape and v.dtype == np.int32 and v.min() >= 0 and v.max() <= 4095
+        np.testing.assert_allclose(obs.pressure, obs.pdc - hand.cfg["biotac"]["pdc_baseline"])
+        assert obs.normal_force.shape == (4,) and np.all(obs.normal_force >= 0)
+        assert obs.object_position.shape == (3,) and 0.01 <= obs.object_width <= 0.05
+    assert obs.time == pytest.approx(2 * hand.control_dt)
+    assert hand.control_dt == 0.01 and len(hand_spec.FINGERS) == 4
+    assert hand.thresholds["emergency_pressure"] == hand.cfg["task"]["emergency_pressure"]
+    hand.close()
