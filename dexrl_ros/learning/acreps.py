@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 
 from .lstd import check_finite
@@ -99,59 +100,83 @@ def reps_dual_hessian(eta, v, q, phi_s):
 
 
 class _ScaledDual:
-    """The dual in x = (log eta, v) on standardised Q, with cached value/gradient/Hessian."""
+    """The dual on standardised Q, in x = (eta, v): value, gradient and Hessian in one pass."""
 
     def __init__(self, qs, phi_s, epsilon):
         self.qs, self.phi_s, self.eps = qs, phi_s, epsilon
         self.phi_bar = phi_s.mean(0)
-        self._x = None
 
-    LOG_ETA_BOUNDS = (np.log(1e-8), np.log(1e8))  # in units of the spread of Q
+    def value(self, x):
+        eta, v = float(x[0]), x[1:]
+        if not eta > 0:
+            return np.inf
+        _, _, lme, _ = _softmax_terms(eta, v, self.qs, self.phi_s)
+        return self.eps * eta + v @ self.phi_bar + eta * lme
 
-    def _eval(self, x):
-        if self._x is not None and np.array_equal(x, self._x):
-            return
-        # trust-region trial steps may leave the sensible range of eta: clip so that the value,
-        # gradient and Hessian stay finite (the clipped region is flat, so such steps are rejected)
-        eta = float(np.exp(np.clip(x[0], *self.LOG_ETA_BOUNDS)))
-        v = x[1:]
-        delta, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
-        ez = p @ z
-        ephi = p @ self.phi_s
-        d_eta = self.eps + lme - ez
-        self._x = x.copy()
-        self._eta, self._z, self._p, self._ez, self._ephi, self._d_eta = eta, z, p, ez, ephi, d_eta
-        self._g = self.eps * eta + v @ self.phi_bar + eta * lme
-        self._grad = np.concatenate(([d_eta * eta], self.phi_bar - ephi))
+    def value_grad(self, x):
+        """For L-BFGS-B: value and gradient in x = (eta, v)."""
+        eta, v = float(x[0]), x[1:]
+        _, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
+        g = self.eps * eta + v @ self.phi_bar + eta * lme
+        return g, np.concatenate(([self.eps + lme - p @ z], self.phi_bar - p @ self.phi_s))
 
-    def fun(self, x):
-        self._eval(x)
-        return self._g
-
-    def jac(self, x):
-        self._eval(x)
-        return self._grad
-
-    def hess(self, x):
-        self._eval(x)
-        eta, z, p = self._eta, self._z, self._p
-        zc = z - self._ez
-        phic = self.phi_s - self._ephi
-        pw = phic * p[:, None]
-        h = np.empty((x.size, x.size))
-        h[0, 0] = eta * (p @ (zc * zc)) + eta * self._d_eta  # chain rule for log eta
-        h[0, 1:] = h[1:, 0] = zc @ pw
-        h[1:, 1:] = phic.T @ pw / eta
-        return h
+    def all(self, x):
+        """Value, gradient, Hessian (1/eta) Cov_p([z, phi]) at x = (eta, v)."""
+        eta, v = float(x[0]), x[1:]
+        _, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
+        zx = np.column_stack([z, self.phi_s])
+        mean = p @ zx
+        g = self.eps * eta + v @ self.phi_bar + eta * lme
+        grad = np.concatenate(([self.eps + lme - mean[0]], self.phi_bar - mean[1:]))
+        xc = zx - mean
+        hess = (xc * p[:, None]).T @ xc / eta
+        return g, grad, hess
 
 
-def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=200):
-    """Minimise the dual (eq 2.18) over (log eta, v); eta = exp(log eta) stays positive.
+def _newton(dual, x0, max_iter, tol=1e-12, gtol=1e-7):
+    """Damped Newton with backtracking for the jointly convex dual g(eta, v); eta stays > 0.
 
-    Newton-type trust-region steps with the analytic gradient and Hessian (few iterations even for
-    N = 20 000), falling back to L-BFGS-B if they do not converge. Q is centred and scaled by its
-    spread for conditioning (the dual is equivariant: eta and v scale with Q, the weights do not
-    change); eta, v are returned in the units of Q.
+    Stops when half the squared Newton decrement (the predicted decrease) is below ``tol`` or the
+    largest gradient entry is below ``gtol`` (|dg/deta| = |KL - eps| at the current weights; the
+    Hessian can be near singular for strongly overlapping RBFs, which slows the decrement test).
+    Returns (x, value, iterations, converged).
+    """
+    x = x0.copy()
+    n = x.size
+    for it in range(1, max_iter + 1):
+        g, grad, hess = dual.all(x)
+        if not (np.isfinite(g) and np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))):
+            return x, g, it, False
+        reg = 1e-9 * max(1.0, np.trace(hess) / n)
+        try:
+            step = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(hess + reg * np.eye(n)), grad)
+        except np.linalg.LinAlgError:
+            step = -np.linalg.lstsq(hess, grad, rcond=None)[0]
+        slope = grad @ step
+        if not slope < 0:
+            step, slope = -grad, -(grad @ grad)
+        if -slope / 2 < tol or np.abs(grad).max() < gtol:
+            return x, g, it, True
+        t = 1.0
+        while True:
+            xn = x + t * step
+            gn = dual.value(xn)
+            if gn <= g + 0.25 * t * slope:
+                break
+            t *= 0.5
+            if t < 1e-14:
+                return x, g, it, bool(np.abs(grad).max() < 100 * gtol)
+        x = xn
+    return x, dual.value(x), max_iter, False
+
+
+def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=100):
+    """Minimise the dual (eq 2.18) over (eta, v) with eta > 0.
+
+    Damped Newton steps with the analytic gradient and Hessian (the dual is jointly convex;
+    about 10-20 steps even for N = 20 000), L-BFGS-B with eta bounded away from 0 as a fallback.
+    Q is centred and scaled by its spread for conditioning (the dual is equivariant: eta and v
+    scale with Q, the weights do not change); eta, v are returned in the units of Q.
     """
     q, phi_s = _check(q, phi_s, epsilon)
     n, ds = phi_s.shape
@@ -165,26 +190,19 @@ def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=200):
     qs = (q - shift) / scale
     dual = _ScaledDual(qs, phi_s, epsilon)
     x0 = np.zeros(ds + 1)
-    x0[0] = np.log(eta0 / scale) if eta0 else 0.0
-    res = None
-    try:
-        with np.errstate(over="ignore", invalid="ignore"):
-            res = scipy.optimize.minimize(dual.fun, x0, jac=dual.jac, hess=dual.hess, method="trust-exact",
-                                          options={"maxiter": max_iter, "gtol": 1e-6})
-    except (ValueError, np.linalg.LinAlgError):
-        res = None
-    lo, hi = _ScaledDual.LOG_ETA_BOUNDS
-    if res is None or not (res.success and np.isfinite(res.fun) and lo <= res.x[0] <= hi):
-        start = x0 if res is None or not np.all(np.isfinite(res.x)) else res.x.copy()
-        start[0] = np.clip(start[0], lo, hi)
-        res = scipy.optimize.minimize(dual.fun, start, jac=dual.jac, method="L-BFGS-B",
-                                      bounds=[(lo, hi)] + [(None, None)] * ds,
-                                      options={"maxiter": 5 * max_iter, "ftol": 1e-13, "gtol": 1e-10})
-    eta = float(np.exp(np.clip(res.x[0], lo, hi)))
-    v = res.x[1:]
+    x0[0] = eta0 / scale if eta0 else 1.0
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        x, fval, nit, ok = _newton(dual, x0, max_iter)
+    if not (ok and np.isfinite(fval)):
+        start = x if np.all(np.isfinite(x)) and x[0] > 0 else x0
+        res = scipy.optimize.minimize(dual.value_grad, start, jac=True, method="L-BFGS-B",
+                                      bounds=[(1e-8, None)] + [(None, None)] * ds,
+                                      options={"maxiter": 10 * max_iter, "ftol": 1e-14, "gtol": 1e-10})
+        x, fval, nit, ok = res.x, res.fun, nit + res.nit, bool(res.success)
+    eta = float(x[0])
+    v = x[1:]
     w = _softmax_terms(eta, v, qs, phi_s)[3]
-    return REPSResult(w, kl_to_sampling(w), eta * scale, v * scale, float(res.fun * scale + shift),
-                      bool(res.success), int(res.nit))
+    return REPSResult(w, kl_to_sampling(w), eta * scale, v * scale, float(fval * scale + shift), ok, int(nit))
 
 
 def weighted_mean_fit(phi_s, actions, weights, ridge=1e-6):

@@ -119,7 +119,8 @@ class PolicyIteration:
                 idx = order[i:min(i + cs, hi)]
                 phi = self.q_features(b["s"][idx], b["a"][idx])
                 phi_next = self.q_features(b["s_next"][idx], b["a_next"][idx])
-                self.accumulator.add(phi, phi_next, b["r"][idx], b["terminal"][idx], is_test[idx])
+                self.accumulator.add(phi, phi_next, b["r"][idx], b["terminal"][idx], is_test[idx],
+                                     check=False, overwrite=True)
         cap = self.config["reps_max_samples"]
         for k in _SAMPLE_KEYS:
             x = b[k] if self._batch[k] is None else np.concatenate([self._batch[k], b[k]])

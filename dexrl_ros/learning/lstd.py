@@ -159,9 +159,16 @@ class LSTDAccumulator:
     def b(self):
         return self.b_train + self.b_test
 
-    def add(self, phi, phi_next, rewards, terminal=None, is_test=None):
-        """Accumulate a batch of feature rows (eq 3.2). ``is_test``: boolean mask of held-out rows."""
-        phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
+    def add(self, phi, phi_next, rewards, terminal=None, is_test=None, check=True, overwrite=False):
+        """Accumulate a batch of feature rows (eq 3.2). ``is_test``: boolean mask of held-out rows.
+
+        ``check=False`` skips the finiteness checks (caller guarantees them); ``overwrite=True``
+        lets the accumulator reuse ``phi_next``'s memory for Phi - gamma Phi' (saves one N x D copy).
+        """
+        if check:
+            phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
+        elif terminal is None:
+            terminal = np.zeros(phi.shape[0], dtype=bool)
         if phi.shape[1] != self.n_features:
             raise ValueError(f"phi: {phi.shape[1]} features, accumulator has {self.n_features}")
         if is_test is None:
@@ -170,7 +177,11 @@ class LSTDAccumulator:
         if is_test.shape[0] != phi.shape[0]:
             raise ValueError(f"is_test: {is_test.shape[0]} flags for {phi.shape[0]} samples")
         # Phi - gamma Phi' with Phi' = 0 on terminal rows (eq 2.13)
-        diff = np.where(terminal[:, None], 0.0, phi_next)
+        if overwrite and phi_next.dtype == np.float64 and phi_next.flags.writeable:
+            diff = phi_next
+            diff[terminal] = 0.0
+        else:
+            diff = np.where(terminal[:, None], 0.0, phi_next)
         diff *= -self.gamma
         diff += phi
         for mask, which in ((~is_test, "train"), (is_test, "test")):

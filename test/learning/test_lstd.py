@@ -131,3 +131,15 @@ def test_bad_inputs_name_the_argument():
     acc.add(phi, phi, r)
     with pytest.raises(ValueError, match="test_fraction"):
         acc.solve("search")
+
+
+def test_unchecked_overwriting_add_gives_the_same_sums():
+    rng = np.random.default_rng(5)
+    phi, phi_next, r = rng.random((50, 6)), rng.random((50, 6)), rng.normal(size=50)
+    term = rng.random(50) < 0.2
+    a = LSTDAccumulator(6, 0.7)
+    a.add(phi, phi_next, r, term)
+    b = LSTDAccumulator(6, 0.7)
+    b.add(phi, phi_next.copy(), r, term, check=False, overwrite=True)
+    np.testing.assert_array_equal(a.A, b.A)
+    np.testing.assert_array_equal(a.b, b.b)
