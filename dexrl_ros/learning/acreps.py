@@ -124,12 +124,14 @@ class _ScaledDual:
         """Value, gradient, Hessian (1/eta) Cov_p([z, phi]) at x = (eta, v)."""
         eta, v = float(x[0]), x[1:]
         _, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
-        zx = np.column_stack([z, self.phi_s])
+        zx = np.empty((z.size, self.phi_s.shape[1] + 1))
+        zx[:, 0] = z
+        zx[:, 1:] = self.phi_s
         mean = p @ zx
         g = self.eps * eta + v @ self.phi_bar + eta * lme
         grad = np.concatenate(([self.eps + lme - mean[0]], self.phi_bar - mean[1:]))
-        xc = zx - mean
-        hess = (xc * p[:, None]).T @ xc / eta
+        zx -= mean  # centred in place
+        hess = (zx * p[:, None]).T @ zx / eta
         return g, grad, hess
 
 
