@@ -85,7 +85,11 @@ class HandDriver(Node):
         self.lockstep = p["timing_mode"] == "lockstep"
         self.dt = self.hand.control_dt
         self.sim_time = 0.0  # continuous over episodes
-        self.seq = 0
+        # the frame counter starts at the wall clock in microseconds: a restarted driver's frames are
+        # always newer than every frame of an earlier incarnation (with a restart at 0 the executor
+        # ignored all new frames as old, and the monitor's judged_seq of the dead driver's frames
+        # passed the lockstep gate for frames it had not judged)
+        self.seq = time.time_ns() // 1000
         self.pending = None  # lockstep: command for the current frame
         self.pending_since = 0.0
         self.latest_cmd = None  # realtime: newest command
@@ -197,7 +201,7 @@ class HandDriver(Node):
 
     def _advance(self, cmd, blocked):
         decided_on = self.seq
-        max_pdc = float(np.max(self.obs.pdc)) + self.params["fault_pdc_offset"]
+        max_pdc = self._frame_max_pdc  # of the frame as published (the one the monitor judged)
         delta = None
         if cmd is not None and cmd.mode == FingertipCommand.MODE_RELATIVE:
             delta = np.asarray(cmd.delta, float)
@@ -288,11 +292,13 @@ class HandDriver(Node):
             bt.electrodes = o.electrodes[i].astype(np.uint16)
             fingers.append(bt)
         arr.fingers = fingers
+        self._frame_max_pdc = float(np.max(pdc))
         self.pub_tac.publish(arr)
         self._last_msgs = (js, tips, arr)
         self.last_publish = time.monotonic()
 
     _last_msgs = None
+    _frame_max_pdc = 0.0
 
     def close(self):
         if self._log:
