@@ -20,7 +20,7 @@ import numpy as np
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from dexrl_msgs.msg import (BioTacArray, FingertipCommand, FingertipState, LearnerProgress, PolicyParams,
+from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, LearnerProgress, PolicyParams,
                             SafetyStatus, TaskState)
 from dexrl_msgs.srv import ResetEpisode
 from dexrl_ros.execution import EpisodeRunner, Observation
@@ -81,6 +81,10 @@ class PolicyExecutor(Node):
         self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
         self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
         self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
+        # episode ids continue after the newest recorded one (the collector's transient_local history):
+        # a restarted executor must not reuse ids, the collector refuses to overwrite a finished bag
+        self.max_announced = -1
+        self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
         self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
         self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, common.QOS_STREAM)
@@ -124,6 +128,9 @@ class PolicyExecutor(Node):
         if first or self.waiting_since is not None:
             self.waiting_since = None
             self._begin_reset()
+
+    def _on_announced(self, msg):
+        self.max_announced = max(self.max_announced, int(msg.episode_id))
 
     def _on_progress(self, msg):
         if msg.converged:
@@ -295,6 +302,12 @@ class PolicyExecutor(Node):
             return
         self.resetting = False
         self._reset_seq_done = False
+        # first episode after a (re)start: + 2, the episode an earlier executor died in (max_announced + 1)
+        # may still be open in the collector; later: only on a collision (history that arrived late)
+        floor = self.max_announced + (2 if self.episodes_done == 0 else 1)
+        if self.max_announced >= 0 and self.episode_id < floor:
+            self.get_logger().info(f"episode ids continue after the recorded episode {self.max_announced}")
+            self.episode_id = floor
         self.runner.start_episode(self.episode_id)
         # the newest frame (the reset's) is step 0: it may already be here
         self.last_seq = self.min_seq - 1
