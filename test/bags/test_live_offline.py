@@ -16,7 +16,6 @@ from rclpy.node import Node
 
 from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, TaskState
 
-from dexrl_ros.cli import main as dexrl
 from dexrl_ros.nodes.common import QOS_EVENTS, QOS_STREAM
 
 HERE = Path(__file__).resolve().parent
@@ -38,7 +37,7 @@ def _stop(proc):
         return proc.communicate()[0]
 
 
-def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_path, capsys):
+def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_path):
     cfg = tmp_path / "learning.yaml"
     cfg.write_text(SMALL)  # 40 samples per iteration, 2x2x2 x 2x2 features
     node = Node("live_offline_test", context=rclpy_context)
@@ -86,11 +85,14 @@ def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_pa
         node.destroy_node()
     assert [p.iteration for p in progress] == [1, 2], l_out
     live = json.loads((tmp_path / "live_policy.json").read_text())
-    code = dexrl(["learn", "--bags", str(tmp_path / "live"), "--config", str(cfg), "--run-id", "same",
-                  "--checkpoint", str(tmp_path / "offline.npz"), "--policy-out", str(tmp_path / "offline.json")])
-    out = capsys.readouterr()
-    assert code == 0, out.err
+    # a separate process, like the learner: both import the learning code from disk at (nearly)
+    # the same time (the core is being edited by others while tests run)
+    off = subprocess.run([str(exe / "dexrl"), "learn", "--bags", str(tmp_path / "live"), "--config", str(cfg),
+                          "--run-id", "same", "--checkpoint", str(tmp_path / "offline.npz"),
+                          "--policy-out", str(tmp_path / "offline.json")],
+                         env=ros_env, capture_output=True, text=True, timeout=120)
+    assert off.returncode == 0, off.stderr
     offline = json.loads((tmp_path / "offline.json").read_text())
-    assert offline["policy_id"] == live["policy_id"] == "same/it2", (out.out, l_out)
+    assert offline["policy_id"] == live["policy_id"] == "same/it2", (off.stdout, l_out)
     np.testing.assert_allclose(offline["theta_mu"], live["theta_mu"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(offline["sigma"], live["sigma"], rtol=0, atol=1e-9)
