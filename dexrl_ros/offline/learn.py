@@ -31,11 +31,28 @@ def register(subparsers, guard=lambda f: f):
     p.add_argument("--run-id", default="offline", help="prefix of the policy ids")
     p.add_argument("--checkpoint", default="learner_checkpoint.npz", help="checkpoint written after every iteration")
     p.add_argument("--policy-out", default="", help="also write the final policy as JSON here")
-    p.add_argument("--task-state-topic", default="task_state")
+    p.add_argument("--task-state-topic", default="task_state", help="(relative names also match namespaced ones)")
+    p.add_argument("--tactile-topic", default="tactile", help="raw-topic rebuild (bags without task states)")
+    p.add_argument("--fingertips-topic", default="fingertips", help="raw-topic rebuild")
+    p.add_argument("--command-topic", default="command", help="raw-topic rebuild")
+    p.add_argument("--dx-desired", type=float, default=None,
+                   help="raw-topic rebuild: the context dx_d [m] (default: the sim config's task.dx_desired)")
     p.add_argument("--publish", action="store_true",
                    help="publish the final policy on 'policy' (transient_local) for a running executor")
     p.add_argument("--publish-wait", type=float, default=5.0, help="seconds to wait for a subscriber when publishing")
     p.set_defaults(func=guard(cmd_learn))
+
+
+def _bag_episodes(path, report, task_state_topic, raw_topics):
+    """dexrl_ros.training.bag_episodes (what the live learner feeds per announced bag), with the
+    topic names passed through."""
+    from dexrl_ros import training
+    from dexrl_ros.bags.reader import find_bags
+    from dexrl_ros.bags.transitions import transitions_from_bag
+
+    for bag in find_bags(path, report):
+        t = transitions_from_bag(bag, task_state_topic, report=report, raw_topics=raw_topics)
+        yield training.episode_key(bag), dict(zip(training.TRANSITION_KEYS, t.arrays())), t
 
 
 def _line(r):
@@ -65,9 +82,11 @@ def cmd_learn(args):
     episodes = samples = 0
     t_start = time.perf_counter()
     read_any = False
+    raw = {"tactile_topic": args.tactile_topic, "fingertips_topic": args.fingertips_topic,
+           "command_topic": args.command_topic, "dx_desired": args.dx_desired}
     for path in args.bags:
         try:
-            for key, trans, t in training.bag_episodes(path, report):
+            for key, trans, t in _bag_episodes(path, report, args.task_state_topic, raw):
                 read_any = True
                 # a collector bag holds one episode: fed exactly as the live learner does; a bag
                 # holding several (ros2 bag record) is fed episode by episode
