@@ -40,24 +40,40 @@ def _softmax_terms(eta, v, q, phi_s):
     return delta, z, lme, e / s
 
 
-def reps_dual(eta, v, q, phi_s, epsilon):
-    """Dual g(eta, v) of AC-REPS (eq 2.18) and its analytic gradient.
+def _dual(eta, v, q, phi_s, phi_bar, epsilon, order=1):
+    """Eq 2.18 (the single implementation): value, gradient and (order 2) Hessian in (eta, v).
 
-    g = eps*eta + v^T phi_bar + eta * log( 1/N sum_i exp((Q_i - v^T phi(s_i)) / eta) )
-    dg/deta = eps + log(1/N sum exp(z)) - sum_i p_i z_i,   z_i = (Q_i - v^T phi_i) / eta
-    dg/dv   = phi_bar - sum_i p_i phi_i,                   p_i = exp(z_i) / sum_j exp(z_j)
-    Returns (g, dg/deta, dg/dv). Log-sum-exp stable (shifted by max z).
+    g = eps*eta + v^T phi_bar + eta * L,  L = log( 1/N sum_i exp(z_i) ),  z_i = (Q_i - v^T phi_i) / eta
+    dg/deta = eps + L - E_p[z],  dg/dv = phi_bar - E_p[phi],  p_i = exp(z_i) / sum_j exp(z_j)
+    Hessian = (1/eta) Cov_p([z, phi])  (d2g/deta2 = Var_p(z)/eta, d2g/deta dv = Cov_p(z, phi)/eta,
+    d2g/dv2 = Cov_p(phi)/eta). Log-sum-exp shifted by max z.
+    """
+    _, z, lme, p = _softmax_terms(eta, v, q, phi_s)
+    g = epsilon * eta + v @ phi_bar + eta * lme
+    if order == 0:
+        return g
+    zx = np.empty((z.size, phi_s.shape[1] + 1))
+    zx[:, 0] = z
+    zx[:, 1:] = phi_s
+    mean = p @ zx
+    grad = np.concatenate(([epsilon + lme - mean[0]], phi_bar - mean[1:]))
+    if order == 1:
+        return g, grad
+    zx -= mean  # centred in place
+    return g, grad, (zx * p[:, None]).T @ zx / eta
+
+
+def reps_dual(eta, v, q, phi_s, epsilon):
+    """Dual g(eta, v) of AC-REPS (eq 2.18) and its analytic gradient (see :func:`_dual`).
+
+    Returns (g, dg/deta, dg/dv). Inputs are checked (ValueError naming the argument).
     """
     q, phi_s = _check(q, phi_s, epsilon)
     if not eta > 0:
         raise ValueError(f"eta: must be positive, got {eta!r}")
     v = np.asarray(v, dtype=float)
-    phi_bar = phi_s.mean(0)
-    delta, z, lme, p = _softmax_terms(eta, v, q, phi_s)
-    g = epsilon * eta + v @ phi_bar + eta * lme
-    d_eta = epsilon + lme - p @ z
-    d_v = phi_bar - p @ phi_s
-    return float(g), float(d_eta), d_v
+    g, grad = _dual(eta, v, q, phi_s, phi_s.mean(0), epsilon)
+    return float(g), float(grad[0]), grad[1:]
 
 
 def reps_weights(eta, v, q, phi_s):
@@ -86,53 +102,29 @@ class REPSResult:
 
 
 def reps_dual_hessian(eta, v, q, phi_s):
-    """Hessian of the dual (eq 2.18) in (eta, v): (1/eta) Cov_p([z, phi]) with z = (Q - v^T phi)/eta.
-
-    d2g/deta2 = Var_p(z)/eta, d2g/deta dv = Cov_p(z, phi)/eta, d2g/dv2 = Cov_p(phi)/eta.
-    Returns a (1 + Ds, 1 + Ds) matrix, eta first.
-    """
+    """Hessian of the dual (eq 2.18) in (eta, v): (1/eta) Cov_p([z, phi]); (1 + Ds) square, eta first."""
     q = np.asarray(q, dtype=float).ravel()
     phi_s = np.asarray(phi_s, dtype=float)
-    _, z, _, p = _softmax_terms(eta, np.asarray(v, dtype=float), q, phi_s)
-    x = np.column_stack([z, phi_s])
-    xc = x - p @ x
-    return (xc * p[:, None]).T @ xc / eta
+    return _dual(eta, np.asarray(v, dtype=float), q, phi_s, phi_s.mean(0), 1.0, order=2)[2]
 
 
 class _ScaledDual:
-    """The dual on standardised Q, in x = (eta, v): value, gradient and Hessian in one pass."""
+    """The dual on standardised Q as a function of x = (eta, v), for the optimisers."""
 
     def __init__(self, qs, phi_s, epsilon):
         self.qs, self.phi_s, self.eps = qs, phi_s, epsilon
         self.phi_bar = phi_s.mean(0)
 
     def value(self, x):
-        eta, v = float(x[0]), x[1:]
-        if not eta > 0:
+        if not x[0] > 0:
             return np.inf
-        _, _, lme, _ = _softmax_terms(eta, v, self.qs, self.phi_s)
-        return self.eps * eta + v @ self.phi_bar + eta * lme
+        return _dual(float(x[0]), x[1:], self.qs, self.phi_s, self.phi_bar, self.eps, order=0)
 
     def value_grad(self, x):
-        """For L-BFGS-B: value and gradient in x = (eta, v)."""
-        eta, v = float(x[0]), x[1:]
-        _, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
-        g = self.eps * eta + v @ self.phi_bar + eta * lme
-        return g, np.concatenate(([self.eps + lme - p @ z], self.phi_bar - p @ self.phi_s))
+        return _dual(float(x[0]), x[1:], self.qs, self.phi_s, self.phi_bar, self.eps, order=1)
 
     def all(self, x):
-        """Value, gradient, Hessian (1/eta) Cov_p([z, phi]) at x = (eta, v)."""
-        eta, v = float(x[0]), x[1:]
-        _, z, lme, p = _softmax_terms(eta, v, self.qs, self.phi_s)
-        zx = np.empty((z.size, self.phi_s.shape[1] + 1))
-        zx[:, 0] = z
-        zx[:, 1:] = self.phi_s
-        mean = p @ zx
-        g = self.eps * eta + v @ self.phi_bar + eta * lme
-        grad = np.concatenate(([self.eps + lme - mean[0]], self.phi_bar - mean[1:]))
-        zx -= mean  # centred in place
-        hess = (zx * p[:, None]).T @ zx / eta
-        return g, grad, hess
+        return _dual(float(x[0]), x[1:], self.qs, self.phi_s, self.phi_bar, self.eps, order=2)
 
 
 def _newton(dual, x0, max_iter, tol=1e-12, gtol=1e-7):
