@@ -215,7 +215,12 @@ class PolicyExecutor(Node):
         m.state_raw = np.asarray(s.state_raw, float)
         m.state = np.asarray(s.state, float)
         m.action = np.asarray(s.action, float)
-        self.pub_state.publish(m)
+        try:
+            self.pub_state.publish(m)
+        except Exception as exc:  # rclpy RCLError: a KEEP_ALL reader that died (kill -9) blocks, then fails
+            self.samples_not_sent = getattr(self, "samples_not_sent", 0) + 1
+            self.get_logger().error(f"task state of step {s.step} not sent ({self.samples_not_sent} so far): "
+                                    f"{str(exc).splitlines()[0]}", throttle_duration_sec=1.0)
 
     # -- episodes ------------------------------------------------------------------------------
     def _episode_over(self):
@@ -250,8 +255,9 @@ class PolicyExecutor(Node):
         seed = (seed + self.episode_id + 1_000_003 * self._reset_attempt) % 2**31 if seed >= 0 else -1
         self._reset_attempt += 1
         req = ResetEpisode.Request(episode_id=self.episode_id, object_width=0.0, seed=seed)
-        self._reset_pending = True
-        self.cli_reset.call_async(req).add_done_callback(self._on_reset_done)
+        self._reset_pending = time.monotonic()
+        self._reset_future = self.cli_reset.call_async(req)
+        self._reset_future.add_done_callback(self._on_reset_done)
 
     _reset_pending = False
     _safety_pending = False
@@ -280,8 +286,9 @@ class PolicyExecutor(Node):
         if st is not None and st.stopped:
             if not self.params["auto_reset_safety"] or not self.cli_safety.service_is_ready():
                 return
-            self._safety_pending = True
-            self.cli_safety.call_async(Trigger.Request()).add_done_callback(self._on_safety_done)
+            self._safety_pending = time.monotonic()
+            self._safety_future = self.cli_safety.call_async(Trigger.Request())
+            self._safety_future.add_done_callback(self._on_safety_done)
             return
         self._start()
 
@@ -320,12 +327,31 @@ class PolicyExecutor(Node):
             self.waiting_since = None
             self.samples_under_policy = 0
             self._begin_reset()
+        self._expire_calls()
         if not self.resetting or self._reset_pending or self._safety_pending:
             return
         if not self._reset_seq_done:
             self._send_reset()
         else:
             self._clear_safety()
+
+
+    #: a reset or safety-reset call unanswered this long is given up and retried: a request to a
+    #: server that died (kill -9 of the driver or the monitor) is never answered, and the executor
+    #: waited for it forever
+    CALL_TIMEOUT = 2.0
+
+    def _expire_calls(self):
+        now = time.monotonic()
+        for flag, fut_name, client, what in (("_reset_pending", "_reset_future", self.cli_reset, "hand reset"),
+                                              ("_safety_pending", "_safety_future", self.cli_safety, "safety reset")):
+            since = getattr(self, flag)
+            if since and now - since > max(self.CALL_TIMEOUT, 5 * self.params["reset_retry"]):
+                fut = getattr(self, fut_name, None)
+                if fut is not None:
+                    client.remove_pending_request(fut)  # a late answer is dropped, not handled twice
+                setattr(self, flag, False)
+                self.get_logger().warning(f"{what}: no answer for {now - since:.1f} s; retrying")
 
 
 def main(args=None):
