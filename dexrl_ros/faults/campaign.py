@@ -98,6 +98,8 @@ class Tally:
     episodes_lost: int = 0  # episodes run whose head is on no finished bag
     lost_allowed: int = 0  # one per collector kill, one per executor kill
     tail_fragments: int = 0  # bags that start mid-episode (the rest of the episode open at a collector kill)
+    unrecorded: int = 0  # episodes run entirely while the collector was down (nothing could record them)
+    ids_reused: int = 0  # episode ids started twice (a restarted executor): the collector cannot record them
     resumes: int = 0
     resumes_bad: int = 0  # from scratch, wrong iteration, or refused checkpoint
     policy_kept: int = 0
@@ -112,7 +114,7 @@ class Tally:
     def broken(self) -> int:
         return (self.estop_missed + self.overpressure_applied + self.episodes_bad + self.episodes_missing
                 + max(0, self.episodes_lost - self.lost_allowed) + self.resumes_bad + self.policy_broken
-                + self.unrecovered)
+                + self.unrecovered + self.ids_reused)
 
 
 class NodeProc:
@@ -295,6 +297,8 @@ class Campaign:
         self.cmdlog = CommandLog(self.work / "command_log.jsonl")
         self.procs: dict[str, NodeProc] = {}
         self._checked_bags = {}
+        self.collector_down = []  # (t_kill, t_back) windows
+        self.open_at_kill = set()  # episode ids open when the collector or the executor was killed
         self._ckpt_seen_iteration = None
 
     # -- output --------------------------------------------------------------------------------
@@ -400,10 +404,8 @@ class Campaign:
             detail = self._learner_dead(i, t_kill, max(down, 1.0), pre)
         else:
             self.obs.spin(down)
-        if victim == "sample_collector":
-            self.tally.lost_allowed += 1
-        if victim == "policy_executor":
-            self.tally.lost_allowed += 1
+        if victim in ("sample_collector", "policy_executor") and pre["open_episode"] is not None:
+            self.open_at_kill.add(pre["open_episode"])
         n_states = len(self.obs.states)
         t_restart = time.monotonic()
         p.start()
@@ -412,13 +414,19 @@ class Campaign:
             self.tally.unrecovered += 1
             self.tally.fail(f"kill {i}: {victim} did not come back up:\n{p.output()[-1500:]}")
             return
+        t_ready = time.monotonic()
+        if victim == "sample_collector":
+            self.collector_down.append((t_kill, t_ready + 1.0))
         if victim == "learner":
             detail += self._learner_resumed(i, p)
         if not self.obs.wait(lambda: len(self.obs.states) > n_states + 20, s.recover_timeout):
             self.tally.unrecovered += 1
             self.tally.fail(f"kill {i}: no task samples within {s.recover_timeout:.0f} s after restarting {victim}")
+        detail = f"(up {t_ready - t_restart:.1f} s, samples after {time.monotonic() - t_ready:.1f} s) " + detail
         self._check_command_log()
+        t_check = time.monotonic()
         self._check_bags()
+        detail += f" [bags checked in {time.monotonic() - t_check:.1f} s]"
         self.say(f"kill {i + 1:3d}/{s.kills}: {victim:<16} at +{dwell:.2f} s, down {t_restart - t_kill:.2f} s, "
                  f"back in {time.monotonic() - t_restart:.2f} s {detail}")
 
@@ -463,11 +471,13 @@ class Campaign:
         self.obs.spin(0.3)  # policies published before the kill may still be on the wire
         self._ckpt_seen_iteration = self._ckpt_iteration()
         last = self.obs.policies[-1][1] if self.obs.policies else None
+        published = {x[1] for x in self.obs.policies}
         n0 = len(self.obs.states)
         self.obs.spin(max(0.0, down - 0.3))
         during = [st for st in self.obs.states[n0:] if st[0] > t_kill + 0.5]
         ids = {st[3] for st in during}
-        if last is not None and during and ids == {last}:
+        # every sample under a policy the learner had published, the newest ones under its last
+        if last is not None and during and ids <= published and during[-1][3] == last:
             self.tally.policy_kept += 1
             return f"(executor kept '{last}' for {len(during)} samples;"
         if not during:
@@ -534,7 +544,7 @@ class Campaign:
 
     def _check_bags(self, final=False):
         from dexrl_ros.bags.reader import Bag, Report
-        from dexrl_ros.bags.transitions import transitions_from_bag
+        from dexrl_ros.bags.transitions import transitions_from_task_states
 
         if not self.run_dir.is_dir():
             return
@@ -566,7 +576,7 @@ class Campaign:
                     problems.append(f"{len(ts)} task states, metadata says {meta_steps}")
                 if ts and not (ts[-1].terminal or ts[-1].truncated) and "aborted" not in reason:
                     problems.append(f"last task state has no end flag (end {reason!r})")
-                t = transitions_from_bag(d, report=Report())
+                t = transitions_from_task_states(ts, str(d))
                 if ts and len(t) == 0 and len(ts) > 2:
                     problems.append("no transitions")
             except Exception as exc:
@@ -596,17 +606,25 @@ class Campaign:
         # episodes the executor ran (task states seen) whose head is on no finished bag.  Episode
         # ids restart when the executor restarts: count by (executor incarnation, id) through the
         # order of the task states
-        run = set()
-        for _, eid, step, _, _ in self.obs.states:
+        started = {}  # episode id -> time of its step 0
+        for t, eid, step, _, _ in self.obs.states:
             if step == 0:
-                run.add(eid)
+                if eid in started:
+                    self.tally.ids_reused += 1
+                    if self.tally.ids_reused <= 3:
+                        self.tally.fail(f"episode id {eid} started twice (the collector cannot record the second)")
+                started.setdefault(eid, t)
         with_head = {v[0] for v in self._checked_bags.values() if v and v[1]}
         open_at_end = self.obs.states[-1][1] if self.obs.states else None
-        lost = sorted(e for e in run if e not in with_head and e != open_at_end)
-        self.tally.episodes_lost = len(lost)
-        if len(lost) > self.tally.lost_allowed:
-            self.tally.fail(f"{len(lost)} episodes lost ({lost[:10]}), allowed {self.tally.lost_allowed} "
-                            "(one per collector or executor kill)")
+        lost = sorted(e for e in started if e not in with_head and e != open_at_end)
+        unrecorded = [e for e in lost if any(a <= started[e] <= b for a, b in self.collector_down)]
+        allowed = [e for e in lost if e in self.open_at_kill]
+        self.tally.unrecorded = len(unrecorded)
+        self.tally.episodes_lost = len(lost) - len(unrecorded)
+        self.tally.lost_allowed = len(allowed)
+        bad = [e for e in lost if e not in unrecorded and e not in allowed]
+        if bad:
+            self.tally.fail(f"{len(bad)} episodes lost that were not open at a kill ({bad[:10]})")
         # tactile frames recorded in the bags against the command log
         by_seq = collections.defaultdict(list)
         for _, e in self.cmdlog.entries:
@@ -689,7 +707,8 @@ class Campaign:
              f"{t.tail_fragments} of them tails of an episode cut by a collector kill"),
             ("announced episodes missing", t.episodes_missing, f"{len(self.obs.episodes)} announced"),
             ("episodes lost beyond the open one", max(0, t.episodes_lost - t.lost_allowed),
-             f"{t.episodes_lost} lost, {t.lost_allowed} allowed (one per collector/executor kill)"),
+             f"{t.episodes_lost} lost, all open at a collector/executor kill; {t.unrecorded} ran while no collector was up"),
+            ("episode ids reused", t.ids_reused, ""),
             ("learner resumes wrong", t.resumes_bad, f"{t.resumes} resumes from the checkpoint"),
             ("executor lost the policy while the learner was dead", t.policy_broken, f"{t.policy_kept} windows kept"),
             ("graph not recovered after a restart", t.unrecovered, ""),
