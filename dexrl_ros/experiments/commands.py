@@ -24,7 +24,7 @@ def _lstd_data_size(args):
     from . import lstd_data_size
 
     cfg = load_config(args.config)["toy_lstd_data_size"]
-    reps = args.repetitions or cfg["repetitions"]
+    reps = cfg["repetitions"] if args.repetitions is None else args.repetitions
     if reps < 1:
         print("--repetitions: must be >= 1", file=sys.stderr)
         return 2
@@ -43,7 +43,7 @@ def _policy_iteration(args):
     from . import policy_iteration
 
     cfg = load_config(args.config)["toy_policy_iteration"]
-    reps = args.repetitions or cfg["repetitions"]
+    reps = cfg["repetitions"] if args.repetitions is None else args.repetitions
     if reps < 1:
         print("--repetitions: must be >= 1", file=sys.stderr)
         return 2

@@ -43,3 +43,9 @@ def test_lstd_data_size_command_writes_csv_and_png(tmp_path):
     rows = list(csv.DictReader(open(out / "lstd_data_size.csv")))
     assert len(rows) == 2 * 2 * 2  # noise levels x sizes x methods
     assert (out / "lstd_data_size_noise0.png").exists() and (out / "lstd_data_size_noise1.png").exists()
+
+
+def test_bad_repetitions_is_rejected(tmp_path, capsys):
+    args = parse(["experiment", "policy-iteration", "--repetitions", "0", "--out", str(tmp_path)])
+    assert args.func(args) == 2
+    assert "--repetitions" in capsys.readouterr().err
