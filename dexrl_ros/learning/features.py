@@ -277,7 +277,11 @@ def features_from_dict(d):
         if not np.allclose(feats.centres, centres):
             raise ValueError("features.centres: do not match the grid given by lower/upper/counts")
         return feats
-    return RBFFeatures.from_centres(centres, variances, d.get("lower") or None, d.get("upper") or None)
+    def bound(key):
+        v = d.get(key)
+        return None if v is None or np.size(v) == 0 else v
+
+    return RBFFeatures.from_centres(centres, variances, bound("lower"), bound("upper"))
 
 
 def reduce_grid(features, data, radius=0.5, min_count=1):

@@ -113,3 +113,12 @@ def test_bad_feature_inputs():
     with pytest.raises(ValueError, match="x"):
         f(np.zeros((3, 3)))
     assert grid_centres([0], [1], [3]).ravel().tolist() == [0.0, 0.5, 1.0]
+
+
+def test_from_dict_accepts_numpy_arrays_as_message_fields():
+    f = RBFFeatures.from_centres(np.arange(6.0).reshape(3, 2), [1.0, 2.0])
+    d = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in f.to_dict().items()}
+    assert features_from_dict(d) == f
+    g = RBFFeatures.grid([0, 0], [1, 1], [2, 3], bandwidth=1.0)
+    d = {k: (np.asarray(v, dtype=float) if isinstance(v, list) else v) for k, v in g.to_dict().items()}
+    assert features_from_dict(d) == g

@@ -101,3 +101,13 @@ def test_greedy_matches_brute_force_and_epsilon_greedy_explores():
     np.testing.assert_array_equal(policy_from_dict(d).greedy_action(s), e.greedy_action(s))
     with pytest.raises(ValueError, match="epsilon"):
         GreedyPolicy(qf, theta, [-0.2], [0.2], epsilon=1.5)
+
+
+def test_from_dict_accepts_numpy_fields():
+    p = make_policy()
+    d = p.to_dict()
+    d = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d.items()}
+    d["features"] = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d["features"].items()}
+    q = GaussianPolicy.from_dict(d)
+    s = np.full((3, 3), 0.3)
+    np.testing.assert_array_equal(q.mean(s), p.mean(s))
