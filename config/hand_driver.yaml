@@ -1,5 +1,5 @@
 # hand_driver: the simulated Allegro hand with BioTac fingertips.
-hand_driver:
+/**/hand_driver:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file
   ros__parameters:
     backend: mujoco              # mujoco | kinematic (the thesis's Fig 4.4 pressure model)
     sim_config: ""               # path of a sim.yaml; "" = the package's config/sim.yaml defaults

@@ -1,5 +1,5 @@
 # policy_executor: runs the Gaussian policy, computes task states and rewards, runs episodes.
-policy_executor:
+/**/policy_executor:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file
   ros__parameters:
     task_config: ""              # sim.yaml whose task/biotac sections define the task ("" = defaults)
     episode_steps: 100           # thesis ch. 4: 100 steps per episode

@@ -1,7 +1,7 @@
 # safety_monitor: latched emergency stop for the Allegro + BioTac hand.
 # The numbers match the task's terminations in config/sim.yaml (test_config.py checks it):
 # pdc baseline 2000 + emergency pressure 280 counts; the task's workspace box.
-safety_monitor:
+/**/safety_monitor:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file
   ros__parameters:
     pdc_emergency: 2280.0            # raw pdc counts on any finger in pressure_fingers
     pressure_fingers: [index, middle, ring, thumb]

@@ -1,5 +1,5 @@
 # sample_collector: records the graph's topics, one rosbag2 (MCAP) bag per episode.
-sample_collector:
+/**/sample_collector:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file
   ros__parameters:
     output_dir: bags          # bags/<run_name>/episode_<id>/
     run_name: ""              # empty: run_<UTC timestamp>

@@ -159,16 +159,22 @@ def episode_key(bag_path) -> str:
     return str(Path(bag_path).resolve())
 
 
-def bag_episodes(path, report=None):
-    """(key, transitions dict, Transitions) for every episode bag under ``path`` (a bag, a run
+def bag_episodes(path, report=None, task_state_topic="task_state", raw_topics=None):
+    """(key, transitions dict, Transitions) for every episode under ``path`` (a bag, a run
     folder, ...), in bag order -- what the live learner feeds per announced bag, and offline
-    learning per found bag."""
+    learning per found bag. A collector bag holds one episode, keyed by its path; a bag holding
+    several (``ros2 bag record``) is split, each keyed ``<path>#episode=<id>``."""
     from dexrl_ros.bags.reader import find_bags
     from dexrl_ros.bags.transitions import transitions_from_bag
 
     for bag in find_bags(path, report):
-        t = transitions_from_bag(bag, report=report)
-        yield episode_key(bag), dict(zip(TRANSITION_KEYS, t.arrays())), t
+        t = transitions_from_bag(bag, task_state_topic, report=report, raw_topics=raw_topics)
+        parts = t.by_episode()
+        if len(parts) <= 1:
+            yield episode_key(bag), dict(zip(TRANSITION_KEYS, t.arrays())), t
+            continue
+        for eid, part in parts:
+            yield f"{episode_key(bag)}#episode={eid}", dict(zip(TRANSITION_KEYS, part.arrays())), part
 
 
 def learner_settings(learning_yaml=None, section="stabilisation"):

@@ -75,10 +75,11 @@ class Probe:
         self.inbox = {}
 
     def subscribe(self, msg_type, topic, qos, keep=None):
+        """Record (receive wall time, message) pairs of ``topic`` in a list, returned."""
         box = self.inbox.setdefault(topic, [])
 
         def cb(m):
-            box.append((time.monotonic(), m))
+            box.append((time.time(), m))  # wall clock: comparable with header stamps of other nodes
             if keep and len(box) > keep:
                 del box[: len(box) - keep]
 

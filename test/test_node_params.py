@@ -27,8 +27,8 @@ def _params(node):
 @pytest.mark.parametrize("node", NODES)
 def test_params_file_matches_declarations(node):
     data = yaml.safe_load((ROOT / "config" / f"{node}.yaml").read_text())
-    assert list(data) == [node], "one section, named after the node"
-    values = data[node]["ros__parameters"]
+    assert list(data) == [f"/**/{node}"], "one section, for the node in any namespace"
+    values = data[f"/**/{node}"]["ros__parameters"]
     specs = _params(node)
     assert set(values) == set(specs), f"file vs declared: {set(values) ^ set(specs)}"
     for name, value in values.items():
@@ -41,7 +41,7 @@ def test_monitor_thresholds_match_the_task():
     from dexrl_ros.sim.config import load_config
 
     thr = task.thresholds(load_config())
-    mon = yaml.safe_load((ROOT / "config/safety_monitor.yaml").read_text())["safety_monitor"]["ros__parameters"]
+    mon = yaml.safe_load((ROOT / "config/safety_monitor.yaml").read_text())["/**/safety_monitor"]["ros__parameters"]
     assert mon["pdc_emergency"] == thr["pdc_baseline"] + thr["emergency_pressure"]
     assert mon["workspace_lower"] == list(thr["workspace_min"])
     assert mon["workspace_upper"] == list(thr["workspace_max"])

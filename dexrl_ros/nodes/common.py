@@ -239,6 +239,7 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
     node = None
+    node_closed = False
     code = 0
     try:
         node = node_factory()
@@ -249,9 +250,13 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
             executor.spin_once(timeout_sec=0.1)
         _profiler_stop(profiler, node.get_name())
         code = int(getattr(node, "exit_code", 0))
-        linger = time.monotonic() + 0.5  # let the last messages and service replies go out
-        while rclpy.ok() and not stop["now"] and time.monotonic() < linger:
-            executor.spin_once(timeout_sec=0.05)
+        _spin_for(executor, stop, 0.3)  # let the last messages and service replies go out
+        for timer in list(node.timers):
+            timer.cancel()  # no more periodic work on what close() releases
+        closer, node_closed = getattr(node, "close", None), True
+        if closer:
+            closer()  # while the context is valid: a node may still publish (the collector's last summary)
+        _spin_for(executor, stop, 0.2)
     except ParameterError as exc:
         print(f"error: bad parameter: {exc}", file=sys.stderr)
         code = 2
@@ -260,11 +265,21 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
     finally:
         if node is not None:
             closer = getattr(node, "close", None)
-            if closer:
+            if closer and not node_closed:
                 closer()
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _spin_for(executor, stop, seconds):
+    """Spin a little longer after the main loop; a further signal cuts it short."""
+    import rclpy
+
+    stop["now"] = False
+    end = time.monotonic() + seconds
+    while rclpy.ok() and not stop["now"] and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
 
 
 def _first_line(exc) -> str:

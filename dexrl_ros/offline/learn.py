@@ -43,18 +43,6 @@ def register(subparsers, guard=lambda f: f):
     p.set_defaults(func=guard(cmd_learn))
 
 
-def _bag_episodes(path, report, task_state_topic, raw_topics):
-    """dexrl_ros.training.bag_episodes (what the live learner feeds per announced bag), with the
-    topic names passed through."""
-    from dexrl_ros import training
-    from dexrl_ros.bags.reader import find_bags
-    from dexrl_ros.bags.transitions import transitions_from_bag
-
-    for bag in find_bags(path, report):
-        t = transitions_from_bag(bag, task_state_topic, report=report, raw_topics=raw_topics)
-        yield training.episode_key(bag), dict(zip(training.TRANSITION_KEYS, t.arrays())), t
-
-
 def _line(r):
     return (f"iteration {r['iteration']:3d}  samples {r['n_samples']:7d}  avg reward {r['average_reward']:9.4f}  "
             f"lambda {r['lam']:.2e}  KL {r['kl']:.4f}  tr(Sigma) {r['trace_sigma']:.3e}  {r['time_s']:.2f} s"
@@ -86,23 +74,17 @@ def cmd_learn(args):
            "command_topic": args.command_topic, "dx_desired": args.dx_desired}
     for path in args.bags:
         try:
-            for key, trans, t in _bag_episodes(path, report, args.task_state_topic, raw):
+            # exactly what the live learner feeds (one episode per collector bag; a bag of
+            # several episodes, as ros2 bag record makes, episode by episode)
+            for key, trans, t in training.bag_episodes(path, report, args.task_state_topic, raw):
                 read_any = True
-                # a collector bag holds one episode: fed exactly as the live learner does; a bag
-                # holding several (ros2 bag record) is fed episode by episode
-                parts = t.by_episode()
-                feed = [(key, trans)] if len(parts) <= 1 else [
-                    (f"{key}#episode={eid}", dict(zip(training.TRANSITION_KEYS, p.arrays()))) for eid, p in parts]
-                episodes += max(1, len(parts)) if len(t) else 0
+                episodes += 1 if len(t) else 0
                 samples += len(t)
-                for k, tr in feed:
-                    t0 = time.perf_counter()
-                    for r, _policy in session.add_episode(k, tr):
-                        session.save(args.checkpoint)
-                        r["time_s"] = time.perf_counter() - t0
-                        print(_line(r), flush=True)
-                    if session.converged:
-                        break
+                t0 = time.perf_counter()
+                for r, _policy in session.add_episode(key, trans):
+                    session.save(args.checkpoint)
+                    r["time_s"] = time.perf_counter() - t0
+                    print(_line(r), flush=True)
                 if session.converged:
                     break
         except BagError as exc:

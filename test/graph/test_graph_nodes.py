@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -24,6 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from graph_util import NodeProcess, Probe  # noqa: E402
 
 KIN = {"backend": "kinematic"}
+#: the status as a log: transient_local like the monitor's, but deep, so no verdict is overwritten
+STATUS_LOG_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def set_param(probe, node, name, value):
@@ -80,7 +83,7 @@ class LockstepClient:
     def __init__(self, probe):
         self.probe = probe
         self.tac = probe.subscribe(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
-        self.status = probe.subscribe(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+        self.status = probe.subscribe(SafetyStatus, common.TOPIC_SAFETY, STATUS_LOG_QOS)
         self.pub = probe.node.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
         self.sent = set()
 
@@ -111,14 +114,14 @@ def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, r
     assert not client.status[-1][1].stopped
     set_param(probe, "hand_driver", "fault_pdc_offset", 600.0)  # every pdc reading now > 2280
     client.pump(1.0)
-    first_bad = next(m for _, m in client.tac if max(f.pdc for f in m.fingers) > 2280)
+    t_bad, first_bad = next((t, m) for t, m in client.tac if max(f.pdc for f in m.fingers) > 2280)
     stopped = [(t, m) for t, m in client.status if m.stopped]
     assert stopped, "the monitor latched a stop"
     t_stop, trip = stopped[0]
     assert trip.reason == SafetyStatus.REASON_OVER_PRESSURE and trip.value > 2280 and trip.threshold == 2280
-    assert trip.judged_seq in (first_bad.seq - 1, first_bad.seq)
-    t_next = next(t for t, m in client.tac if m.seq == first_bad.seq + 1)
-    assert t_stop <= t_next, "the stop is out before the next control period's frame"
+    assert trip.judged_seq in (first_bad.seq - 1, first_bad.seq), "tripped on the first over-pressure frame"
+    tripped = trip.tripped_at.sec + trip.tripped_at.nanosec * 1e-9  # monitor's wall clock at publishing
+    assert tripped - t_bad < 0.010, "the stop is on the wire within one control period (10 ms) of the frame"
     entries = read_log(log)
     assert not [e for e in entries if e["applied"] and e["seq"] >= first_bad.seq], "no command after over-pressure"
     assert [e for e in entries if e["seq"] >= first_bad.seq], "the driver kept opening the grip"
@@ -166,10 +169,10 @@ def test_stale_sensor_trips_watchdog(procs, probe, ros_env, tmp_path):
     for seq in range(1, 21):
         t, f = _frame(seq)
         pub_f.publish(f), pub_t.publish(t)
+        t_last = time.time()
         probe.spin_for(0.01)
     probe.wait_for(lambda: status[-1][1].judged_seq == 20, 5, "frames judged")
     assert not status[-1][1].stopped
-    t_last = time.monotonic()
     probe.wait_for(lambda: status[-1][1].stopped, 5, "watchdog")
     stop_t, msg = next((t, m) for t, m in status if m.stopped)
     assert msg.reason == SafetyStatus.REASON_STALE
@@ -200,7 +203,7 @@ def test_executor_switches_policy_and_rejects_malformed(procs, probe, ros_env, t
     probe.wait_for(lambda: len(states) > 30, 30, "samples under policy A")
     assert {m.policy_id for _, m in states} == {"A"}
     assert np.allclose([m.delta[1] for _, m in cmds], 0.001, atol=1e-6)
-    t_switch = time.monotonic()
+    t_switch = time.time()
     pub.publish(policy_to_msg(_const_policy([0.0, -0.001], "B")))
     probe.wait_for(lambda: any(m.policy_id == "B" for _, m in states), 10, "policy B in force")
     after = [m for t, m in cmds if t > t_switch]
