@@ -115,6 +115,11 @@ class PolicyExecutor(Node):
             if policy.features.dim != ds or policy.action_dim != da:
                 raise ValueError(f"policy has state dim {policy.features.dim} and action dim "
                                  f"{policy.action_dim}, the task needs {ds} and {da}")
+            bound = float(self.task_cfg["task"]["action_bound"])
+            if np.any(policy.action_low < -bound - 1e-12) or np.any(policy.action_high > bound + 1e-12):
+                # its (clipped) actions could leave the task's action box: every such command trips the monitor
+                raise ValueError(f"policy action bounds {policy.action_low.tolist()}..{policy.action_high.tolist()} "
+                                 f"exceed the task's +-{bound:g}")
         except Exception as exc:  # any malformed policy: keep the old one
             self.rejected += 1
             self.get_logger().error(f"rejected policy '{msg.policy_id}' (iteration {msg.iteration}): {exc}; "
