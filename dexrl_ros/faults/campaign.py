@@ -378,7 +378,7 @@ class Campaign:
     def cycle(self, i, victim):
         s = self.s
         dwell = self.rng.uniform(*s.dwell)
-        if self.rng.random() < s.inject_probability:
+        if i == 0 or self.rng.random() < s.inject_probability:  # at least one pulse per run
             t_inj = self.rng.uniform(0, dwell)
             self.obs.spin(t_inj)
             self._inject()
@@ -656,6 +656,9 @@ class Campaign:
         crashed = None
         try:
             self.start_graph()
+            # episodes begun before every node was up and matched are not the campaign's business
+            # (the executor does not wait for a recorder): treat the start like a collector-down window
+            self.collector_down.append((0.0, time.monotonic() + 0.5))
             self.say(f"graph up in {time.monotonic() - t0:.1f} s")
             victims = self._victims()
             for i in range(self.s.kills):
