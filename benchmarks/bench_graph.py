@@ -2,8 +2,11 @@
 JSON object with the keys
 
     samples_per_s            task samples/s through the whole graph in lockstep (driver, safety
-                             monitor, executor, collector, learner learning with 2000 samples per
-                             iteration), over the first --samples samples
+                             monitor, executor, collector, learner receiving and accumulating every
+                             episode), over the first --samples samples; the executor does not pause
+                             for policy updates here (samples_per_policy 0, no iteration triggered)
+    samples_per_s_learning   (--with-learning) the same with the thesis's cycle: 2000 samples per
+                             iteration, the executor waiting for each new policy
     inprocess_samples_per_s  the same task stepped in one process (Gymnasium env, same backend,
                              the initial random policy)
     estop_latency_ms_median  over-pressure tactile message -> stopped SafetyStatus on the wire
@@ -82,7 +85,7 @@ def inprocess_rate(backend, n):
     return n / (time.perf_counter() - t0)
 
 
-def graph_rate(backend, n, domain, log_dir):
+def graph_rate(backend, n, domain, log_dir, learning=False):
     import rclpy
     from rclpy.node import Node
 
@@ -94,10 +97,11 @@ def graph_rate(backend, n, domain, log_dir):
         _start("safety_monitor", env, log_dir, "safety_monitor.yaml", {}),
         _start("hand_driver", env, log_dir, "hand_driver.yaml", {"backend": backend}),
         _start("sample_collector", env, log_dir, "sample_collector.yaml", {"output_dir": str(Path(log_dir) / "bags")}),
-        _start("learner", env, log_dir, "learner.yaml", {"checkpoint": str(Path(log_dir) / "ck.npz"),
+        _start("learner", env, log_dir, "learner.yaml", {"checkpoint": str(Path(log_dir) / f"ck{domain}.npz"),
                                                          "policy_out": "''", "progress_csv": "''",
-                                                         "stop_when_converged": "false"}),
-        _start("policy_executor", env, log_dir, "policy_executor.yaml", {}),
+                                                         "stop_when_converged": "false", "resume": "false",
+                                                         **({} if learning else {"samples_per_iteration": 10**8})}),
+        _start("policy_executor", env, log_dir, "policy_executor.yaml", {} if learning else {"samples_per_policy": 0}),
     ]
     os.environ.update(env)
     rclpy.init()
@@ -242,13 +246,20 @@ def main():
     ap.add_argument("--samples", type=int, default=20000)
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--domain", type=int, default=117)
+    ap.add_argument("--with-learning", action="store_true", help="also measure with the learner iterating")
     args = ap.parse_args()
     log_dir = tempfile.mkdtemp(prefix="bench_graph_")
     inproc = inprocess_rate(args.backend, 5000)
     print(f"in-process ({args.backend}): {inproc:.0f} samples/s")
     rate, dt, n = graph_rate(args.backend, args.samples, args.domain, log_dir)
-    print(f"graph ({args.backend}, lockstep, learner learning): {n} samples in {dt:.1f} s = {rate:.0f} samples/s "
+    print(f"graph ({args.backend}, lockstep): {n} samples in {dt:.1f} s = {rate:.0f} samples/s "
           f"({100 * rate / inproc:.0f}% of in-process)")
+    extra = {}
+    if args.with_learning:
+        lrate, ldt, ln = graph_rate(args.backend, args.samples, args.domain + 2, log_dir, learning=True)
+        print(f"graph ({args.backend}, lockstep, learning, 2000 samples per iteration): {ln} samples in {ldt:.1f} s "
+              f"= {lrate:.0f} samples/s")
+        extra["samples_per_s_learning"] = round(lrate, 1)
     estop, oneway = latencies(args.trials, args.domain + 1, log_dir)
     print(f"e-stop latency over {estop.size} trips: median {np.median(estop):.3f} ms, p99 {np.percentile(estop, 99):.3f} ms")
     print(f"bare DDS one-way over {oneway.size} messages: median {np.median(oneway):.3f} ms, "
@@ -260,6 +271,7 @@ def main():
         "estop_latency_ms_median": round(float(np.median(estop)), 4),
         "estop_latency_ms_p99": round(float(np.percentile(estop, 99)), 4),
         "dds_oneway_ms_p99": round(float(np.percentile(oneway, 99)), 4),
+        **extra,
     }))
 
 
