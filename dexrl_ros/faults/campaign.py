@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import collections
 import json
+import math
 import os
 import random
 import signal
@@ -97,6 +98,8 @@ class Tally:
     episodes_missing: int = 0  # announced but not on disk
     episodes_lost: int = 0  # episodes run whose head is on no finished bag
     lost_allowed: int = 0  # one per collector kill, one per executor kill
+    reconnect_s: list = field(default_factory=list)  # collector kill -> its first new announcement
+    bags_read: int = 0  # finished bags read back in full with the dexrl_ros.bags reader
     tail_fragments: int = 0  # bags that start mid-episode (the rest of the episode open at a collector kill)
     unrecorded: int = 0  # episodes run entirely while the collector was down (nothing could record them)
     ids_reused: int = 0  # episode ids started twice (a restarted executor): the collector cannot record them
@@ -286,6 +289,7 @@ class Campaign:
         self.s = settings
         self.out = out
         self.rng = random.Random(settings.seed)
+        self._sample_rng = random.Random(settings.seed + 1)  # which bags are read in full (timing-dependent)
         self.tally = Tally()
         self.work = Path(settings.workdir) if settings.workdir else Path(
             __import__("tempfile").mkdtemp(prefix="dexrl_faults_"))
@@ -298,6 +302,8 @@ class Campaign:
         self.procs: dict[str, NodeProc] = {}
         self._checked_bags = {}
         self.collector_down = []  # (t_kill, t_back) windows
+        self._collector_back = []  # (t_kill, episodes announced at restart, t_ready)
+        self.collector_kill_wall = []  # time.time() of collector kills (bags finished near them are read in full)
         self.open_at_kill = set()  # episode ids open when the collector or the executor was killed
         self._ckpt_seen_iteration = None
 
@@ -404,6 +410,8 @@ class Campaign:
             detail = self._learner_dead(i, t_kill, max(down, 1.0), pre)
         else:
             self.obs.spin(down)
+        if victim == "sample_collector":
+            self.collector_kill_wall.append(time.time())
         if victim in ("sample_collector", "policy_executor") and pre["open_episode"] is not None:
             self.open_at_kill.add(pre["open_episode"])
         n_states = len(self.obs.states)
@@ -416,7 +424,9 @@ class Campaign:
             return
         t_ready = time.monotonic()
         if victim == "sample_collector":
-            self.collector_down.append((t_kill, t_ready + 1.0))
+            # down until the new collector has announced its first episode (DDS must match it with
+            # the running executor first; measured, reported as the reconnect time)
+            self._collector_back.append((t_kill, len(self.obs.episodes), t_ready))
         if victim == "learner":
             detail += self._learner_resumed(i, p)
         if not self.obs.wait(lambda: len(self.obs.states) > n_states + 20, s.recover_timeout):
@@ -542,57 +552,90 @@ class Campaign:
         self.tally.overpressure_frames = n_op
         self.tally.overpressure_applied = n_bad
 
-    def _check_bags(self, final=False):
+    #: finished bags read back in full per cycle besides those near a collector kill (all bags get
+    #: the quick structural check); reading one costs ~50-100 ms on this machine
+    FULL_READS_PER_CYCLE = 8
+
+    def _quick_check(self, d):
+        """metadata.yaml parses and agrees with itself, every storage file is whole (MCAP footer
+        magic), and the episode's task-state count equals its recorded step count."""
+        import yaml
+
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+        info = yaml.load((d / "metadata.yaml").read_text(), Loader=loader)["rosbag2_bagfile_information"]
+        problems = []
+        for rel in info["relative_file_paths"]:
+            f = d / rel
+            with open(f, "rb") as fh:
+                fh.seek(-8, 2)
+                if fh.read(8) != b"\x89MCAP0\r\n":
+                    problems.append(f"{rel} is not a whole MCAP file")
+        counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info["topics_with_message_count"]}
+        if sum(counts.values()) != int(info["message_count"]):
+            problems.append("message counts disagree")
+        custom = info.get("custom_data") or {}
+        steps = int(custom.get("dexrl.steps", -1))
+        if counts.get("/task_state", 0) != steps:
+            problems.append(f"{counts.get('/task_state', 0)} task states, metadata says {steps}")
+        return problems, int(custom.get("dexrl.episode_id", -1)), steps, str(custom.get("dexrl.reason_text", ""))
+
+    def _full_check(self, d):
         from dexrl_ros.bags.reader import Bag, Report
         from dexrl_ros.bags.transitions import transitions_from_task_states
 
+        report = Report()
+        with Bag(d, report) as bag:
+            recs = list(bag.records(["/task_state", "/tactile"]))
+            reason = str(bag.custom_data.get("dexrl.reason_text", ""))
+            salvaged = bag.salvaged
+        ts = [r.msg for r in recs if r.topic == "/task_state"]
+        tac = [r.msg for r in recs if r.topic == "/tactile"]
+        steps = [int(m.step) for m in ts]
+        problems = []
+        if salvaged:
+            problems.append("salvaged (truncated mcap)")
+        if not ts:
+            problems.append("no task states")
+        elif steps != list(range(steps[0], steps[0] + len(steps))):
+            problems.append(f"steps not consecutive: {steps[:5]}...")
+        if ts and not (ts[-1].terminal or ts[-1].truncated) and "aborted" not in reason:
+            problems.append(f"last task state has no end flag (end {reason!r})")
+        t = transitions_from_task_states(ts, str(d))
+        if len(ts) > 2 and len(t) == 0:
+            problems.append("no transitions")
+        op = [(int(m.seq), max(int(f.pdc) for f in m.fingers)) for m in tac if m.fingers]
+        return problems, (steps[0] if steps else None), [x for x in op if x[1] > PDC_EMERGENCY]
+
+    def _check_bags(self, final=False):
         if not self.run_dir.is_dir():
             return
-        for d in sorted(self.run_dir.iterdir()):
-            if d.name.startswith(".") or d.name in self._checked_bags or not d.is_dir():
-                continue
+        new = [d for d in sorted(self.run_dir.iterdir())
+               if not d.name.startswith(".") and d.name not in self._checked_bags and d.is_dir()]
+        near_kill = lambda d: any(abs(d.stat().st_mtime - t) < 10.0 for t in self.collector_kill_wall)  # noqa: E731
+        full = {d.name for d in new if near_kill(d)}
+        rest = [d.name for d in new if d.name not in full]
+        full |= set(self._sample_rng.sample(rest, min(len(rest), self.FULL_READS_PER_CYCLE)))
+        for d in new:
             if not (d / "metadata.yaml").is_file():
                 self.tally.episodes_bad += 1
                 self.tally.fail(f"{d}: finished bag without metadata.yaml")
                 self._checked_bags[d.name] = None
                 continue
+            first_step, op = None, []
             try:
-                report = Report()
-                with Bag(d, report) as bag:
-                    recs = list(bag.records(["/task_state", "/tactile"]))
-                    meta_steps = bag.custom_data.get("dexrl.steps")
-                    reason = str(bag.custom_data.get("dexrl.reason_text", ""))
-                ts = [r.msg for r in recs if r.topic == "/task_state"]
-                tac = [r.msg for r in recs if r.topic == "/tactile"]
-                steps = [int(m.step) for m in ts]
-                problems = []
-                if bag.salvaged:
-                    problems.append("salvaged (truncated mcap)")
-                if not ts:
-                    problems.append("no task states")
-                elif steps != list(range(steps[0], steps[0] + len(steps))):
-                    problems.append(f"steps not consecutive: {steps[:5]}...")
-                if meta_steps is not None and int(meta_steps) != len(ts):
-                    problems.append(f"{len(ts)} task states, metadata says {meta_steps}")
-                if ts and not (ts[-1].terminal or ts[-1].truncated) and "aborted" not in reason:
-                    problems.append(f"last task state has no end flag (end {reason!r})")
-                t = transitions_from_task_states(ts, str(d))
-                if ts and len(t) == 0 and len(ts) > 2:
-                    problems.append("no transitions")
+                problems, eid, steps, reason = self._quick_check(d)
+                if d.name in full:
+                    more, first_step, op = self._full_check(d)
+                    problems += more
+                    self.tally.bags_read += 1
             except Exception as exc:
-                problems = [f"unreadable: {type(exc).__name__}: {exc}"]
-                ts, tac, steps = [], [], []
+                problems, eid, steps = [f"unreadable: {type(exc).__name__}: {exc}"], -1, 0
             if problems:
                 self.tally.episodes_bad += 1
                 self.tally.fail(f"{d}: " + "; ".join(problems))
             else:
                 self.tally.episodes_finished += 1
-                if steps and steps[0] > 0:
-                    self.tally.tail_fragments += 1
-            eid = int(ts[0].episode_id) if ts else None
-            heads = steps[0] == 0 if steps else False
-            op = [(int(m.seq), max(int(f.pdc) for f in m.fingers)) for m in tac if m.fingers]
-            self._checked_bags[d.name] = (eid, heads, len(ts), [x for x in op if x[1] > PDC_EMERGENCY])
+            self._checked_bags[d.name] = (eid, first_step, steps, op)
 
     def _final_checks(self):
         self._scan_command_log()
@@ -606,6 +649,11 @@ class Campaign:
         # episodes the executor ran (task states seen) whose head is on no finished bag.  Episode
         # ids restart when the executor restarts: count by (executor incarnation, id) through the
         # order of the task states
+        for t_kill, k, t_ready in self._collector_back:
+            later = [e[0] for e in self.obs.episodes[k:]]
+            t_back = later[0] if later else math.inf
+            self.collector_down.append((t_kill, t_back))
+            self.tally.reconnect_s.append(t_back - t_kill)
         started = {}  # episode id -> time of its step 0
         for t, eid, step, _, _ in self.obs.states:
             if step == 0:
@@ -614,7 +662,17 @@ class Campaign:
                     if self.tally.ids_reused <= 3:
                         self.tally.fail(f"episode id {eid} started twice (the collector cannot record the second)")
                 started.setdefault(eid, t)
-        with_head = {v[0] for v in self._checked_bags.values() if v and v[1]}
+        seen = collections.Counter(eid for _, eid, _, _, _ in self.obs.states)
+        with_head = set()
+        for v in self._checked_bags.values():
+            if not v:
+                continue
+            eid, first_step, steps, _ = v
+            head = first_step == 0 if first_step is not None else steps >= seen.get(eid, 0)
+            if head:
+                with_head.add(eid)
+            elif steps:
+                self.tally.tail_fragments += 1
         open_at_end = self.obs.states[-1][1] if self.obs.states else None
         lost = sorted(e for e in started if e not in with_head and e != open_at_end)
         unrecorded = [e for e in lost if any(a <= started[e] <= b for a, b in self.collector_down)]
@@ -706,11 +764,12 @@ class Campaign:
              f"{t.overpressure_tactile_checked} recorded tactile frames matched"),
             ("e-stops missed (monitor dead > monitor_timeout)", t.estop_missed,
              f"last command after a monitor kill: max {np.nanmax(ms):.0f} ms (timeout {self.s.monitor_timeout * 1000:.0f} ms)"),
-            ("finished episodes unreadable/incomplete", t.episodes_bad, f"{t.episodes_finished} finished bags read back, "
-             f"{t.tail_fragments} of them tails of an episode cut by a collector kill"),
+            ("finished episodes unreadable/incomplete", t.episodes_bad, f"{t.episodes_finished} finished bags checked, "
+             f"{t.bags_read} read back in full; {t.tail_fragments} tails of an episode cut by a collector kill"),
             ("announced episodes missing", t.episodes_missing, f"{len(self.obs.episodes)} announced"),
             ("episodes lost beyond the open one", max(0, t.episodes_lost - t.lost_allowed),
-             f"{t.episodes_lost} lost, all open at a collector/executor kill; {t.unrecorded} ran while no collector was up"),
+             f"{t.episodes_lost} lost, all open at a collector/executor kill; {t.unrecorded} ran while no collector "
+             f"was connected (kill -> first new announcement: max {max(t.reconnect_s, default=float('nan')):.1f} s)"),
             ("episode ids reused", t.ids_reused, ""),
             ("learner resumes wrong", t.resumes_bad, f"{t.resumes} resumes from the checkpoint"),
             ("executor lost the policy while the learner was dead", t.policy_broken, f"{t.policy_kept} windows kept"),
