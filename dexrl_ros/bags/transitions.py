@@ -274,6 +274,49 @@ def match_topic(topics, name):
     return None
 
 
+def _fast_episode_bag(path, task_state_topic):
+    """The live learner's hot path: a finished collector episode bag (one folder, one complete
+    .mcap with its summary) read with the mcap library directly. rosbags' reader would parse
+    metadata.yaml and every topic's QoS YAML first (~60 ms a bag, 2/3 of the learner's CPU per
+    episode). Returns None -- take the general path -- for anything else or on any problem;
+    the messages and their order are the same as the general path's."""
+    from pathlib import Path
+
+    from mcap.reader import make_reader
+
+    from .types import TASK_STATE, typestore
+
+    if isinstance(path, (list, tuple)):
+        return None
+    folder = Path(path)
+    if not folder.is_dir() or not (folder / "metadata.yaml").is_file():
+        return None
+    files = list(folder.glob("*.mcap"))
+    if len(files) != 1:
+        return None
+    try:
+        with open(files[0], "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                return None
+            channels = {c.topic: c for c in summary.channels.values()}
+            topic = match_topic(channels, task_state_topic)
+            if topic is None or channels[topic].message_encoding != "cdr":
+                return None
+            count = summary.statistics.channel_message_counts.get(channels[topic].id, 0)
+            if count == 0:
+                return None
+            store = typestore()
+            ts = [store.deserialize_cdr(bytes(m.data), TASK_STATE)
+                  for _, _, m in reader.iter_messages(topics=[topic], log_time_order=True)]
+    except Exception:
+        return None
+    if len(ts) != count:
+        return None
+    return transitions_from_task_states(ts, str(folder), complete_only=False)
+
+
 def transitions_from_bag(path, task_state_topic="task_state", report: Report | None = None, raw_topics=None):
     """Transitions of every episode under ``path`` (an episode bag folder as announced in
     EpisodeSummary.bag_path, a run folder, a .mcap or .db3 file, or a list of those), in bag order.
@@ -283,6 +326,9 @@ def transitions_from_bag(path, task_state_topic="task_state", report: Report | N
     reported and skipped. Never raises for bad data; raises BagError only when ``path`` holds no
     readable bag at all. Warnings and dropped counts are in the result (and in ``report``).
     """
+    fast = _fast_episode_bag(path, task_state_topic)
+    if fast is not None:
+        return fast
     local = Report()
     parts = []
     bags = open_bags(path, local)

@@ -93,3 +93,22 @@ def test_episodes_grouped_and_bag_roundtrip(tmp_path):
         np.testing.assert_array_equal(getattr(whole, k), np.concatenate([getattr(p, k) for p in per_bag]))
         np.testing.assert_array_equal(getattr(whole, k), getattr(direct, k))
     assert not whole.warnings and not whole.dropped
+
+
+def test_fast_path_for_collector_bags_equals_the_general_reader(monkeypatch):
+    """The learner's mcap fast path gives exactly what the rosbags path gives."""
+    from dexrl_ros.bags import transitions as T
+
+    ref = Path(__file__).resolve().parent.parent / "data" / "reference_run"
+    bags = sorted(ref.glob("episode_*"))
+    assert bags
+    fast = [T._fast_episode_bag(b, "task_state") for b in bags]
+    assert all(f is not None for f in fast), "collector bags take the fast path"
+    monkeypatch.setattr(T, "_fast_episode_bag", lambda *a: None)
+    for f, b in zip(fast, bags):
+        g = T.transitions_from_bag(b)
+        for x, y in zip(f.arrays(), g.arrays()):
+            assert np.array_equal(x, y)
+        assert list(f.policy_ids) == list(g.policy_ids) and f.dropped == g.dropped
+        assert [(e.source, e.episode_return, e.end) for e in f.episodes] == \
+               [(e.source, e.episode_return, e.end) for e in g.episodes]
