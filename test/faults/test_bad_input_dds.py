@@ -65,6 +65,7 @@ class MonitorRig:
         for _ in range(3):
             self.seq += 1
             self.send(*frame(self.seq))
+            self.pub_j.publish(JointState(name=[f"joint_{i}.0" for i in range(16)], position=[0.1] * 16))
             self.probe.spin_for(0.01)
         seq = self.seq
         self.probe.wait_for(lambda: self.status[-1][1].judged_seq >= seq, 5, "frames judged")
@@ -80,6 +81,9 @@ class MonitorRig:
         assert m.reason != SafetyStatus.REASON_NONE and m.reason_text
 
 
+_rig = {}  # one monitor process for all examples of one test run
+
+
 @DDS
 @given(case=st.one_of(
     st.tuples(st.just("fingers"), st.sampled_from([0, 1, 3, 5])),
@@ -91,9 +95,11 @@ class MonitorRig:
     st.tuples(st.just("command"), nasty),
     st.tuples(st.just("command_len"), st.sampled_from([0, 1, 3, 10])),
 ))
-def test_monitor_never_crashes_and_fails_safe(rclpy_context, ros_env, tmp_path, case, _rig={}):
+def test_monitor_never_crashes_and_fails_safe(rclpy_context, ros_env, tmp_path, case):
     key = id(rclpy_context)
-    if _rig.get("key") != key:  # one monitor for all examples of this test run
+    if _rig.get("key") != key:
+        if "rig" in _rig:
+            _rig["rig"].proc.stop()
         _rig.clear()
         _rig.update(key=key, probe=Probe(rclpy_context, "bad_input_probe"))
         _rig["rig"] = MonitorRig(_rig["probe"], ros_env, tmp_path)
@@ -209,3 +215,10 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
         for p in procs:
             p.stop()
         probe.close()
+
+
+def test_zz_monitor_rig_teardown():
+    if "rig" in _rig:
+        assert _rig["rig"].proc.alive(), "the monitor survived every malformed message"
+        _rig["rig"].proc.stop()
+        _rig.clear()
