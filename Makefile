@@ -32,6 +32,7 @@ $(VENV)/.stamp-deps: $(VENV)/.stamp-check requirements/ros.txt requirements/pyth
 
 $(VENV)/.stamp-msgs: $(VENV)/.stamp-deps $(MSG_SOURCES)
 	@echo "set-up: building dexrl_msgs into $(VENV)"
+	@mkdir -p build
 	@V=$$(cd $(VENV) && pwd); \
 	AMENT_PREFIX_PATH=$$V CMAKE_PREFIX_PATH=$$V cmake -S msg_defs -B $(BUILD) \
 	  -DCMAKE_INSTALL_PREFIX=$$V -DPython3_EXECUTABLE=$$V/bin/python3 -DBUILD_TESTING=OFF \
