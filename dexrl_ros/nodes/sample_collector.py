@@ -97,6 +97,7 @@ class Collector(Node):
             for topic, msgtype, is_latched in wanted
         ]
         self.pub = self.create_publisher(EpisodeSummary, self.p["episodes_topic"], QOS_EVENTS)
+        self._announce_newest_on_disk()
         self.get_logger().info(f"recording {len(topics)} topics into {self.run_dir}/ "
                                f"(episodes cut on {task_topic})")
 
@@ -122,6 +123,24 @@ class Collector(Node):
             self.cb_ns += time.perf_counter_ns() - t0
 
         return callback
+
+    def _announce_newest_on_disk(self):
+        """After a restart into an existing run folder, announce its newest finished episode again:
+        a restarted executor continues its episode ids after it (reused ids would be refused, the
+        collector never overwrites a finished bag). A learner skips an episode it has used."""
+        from pathlib import Path
+
+        from dexrl_ros.bags.recorder import EpisodeSummary as Summary
+
+        ids = []
+        for d in Path(self.run_dir).glob("episode_*"):
+            try:
+                ids.append((int(d.name.split("_", 1)[1]), d))
+            except ValueError:
+                continue
+        if ids:
+            eid, d = max(ids)
+            self._announce(Summary(eid, 0, 0.0, 6, "on disk before this collector started", "", str(d)))
 
     def _announce(self, s):
         m = self._Summary()
