@@ -650,7 +650,7 @@ class Campaign:
         # ids restart when the executor restarts: count by (executor incarnation, id) through the
         # order of the task states
         for t_kill, k, t_ready in self._collector_back:
-            later = [e[0] for e in self.obs.episodes[k:]]
+            later = [e[0] for e in self.obs.episodes[k:] if e[2] > 0]  # not the re-announcement of the newest bag
             t_back = later[0] if later else math.inf
             self.collector_down.append((t_kill, t_back))
             self.tally.reconnect_s.append(t_back - t_kill)
