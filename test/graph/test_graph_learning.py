@@ -31,8 +31,8 @@ def probe(rclpy_context):
     pr.close()
 
 
-def graph(procs, env, tmp, learner_params, backend="kinematic"):
-    spi = learner_params["samples_per_iteration"]
+def graph(procs, env, tmp, learner_params, backend="kinematic", wait_for_policies=True):
+    spi = learner_params["samples_per_iteration"] if wait_for_policies else 0
     bags = tmp / "bags"
     procs.append(NodeProcess("safety_monitor", env, tmp, "safety_monitor.yaml"))
     procs.append(NodeProcess("hand_driver", env, tmp, "hand_driver.yaml", {"backend": backend, "seed": 1}))
@@ -72,17 +72,21 @@ def test_learner_resumes_from_checkpoint_and_executor_keeps_policy(procs, probe,
     states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
     params = {"samples_per_iteration": 300, "max_iterations": 50, "checkpoint": str(tmp_path / "ck.npz"),
               "progress_csv": str(tmp_path / "progress.csv"), "policy_out": ""}
-    learner = graph(procs, ros_env, tmp_path, params)
+    # the executor must not pause for a policy the dead learner cannot send
+    learner = graph(procs, ros_env, tmp_path, params, wait_for_policies=False)
     probe.wait_for(lambda: any(m.iteration >= 2 for _, m in progress), 300, "two iterations")
     learner.kill()  # SIGKILL: no chance to write anything more
-    done = max(int(line.split(",")[0]) for line in (tmp_path / "progress.csv").read_text().splitlines()[1:])
-    probe.wait_for(lambda: policies[-1][1].iteration == done, 10, "the last policy")
-    last_policy = policies[-1][1].policy_id
-    probe.wait_for(lambda: states[-1][1].policy_id == last_policy, 10, "the executor on the last policy")
+    # the checkpoint is written before the policy and the progress go out: it holds at least this
+    done = max(m.iteration for _, m in progress)
+    # the executor goes on with the last good policy it received (the learner may have died with
+    # its newest policy still in flight, so that is iteration done or done - 1)
+    probe.spin_for(1.0)
     n = len(states)
-    probe.spin_for(2.0)  # the executor goes on with the last good policy
-    assert len(states) > n + 50
-    assert {m.policy_id for _, m in states[n:]} == {last_policy}
+    probe.spin_for(2.0)
+    assert len(states) > n + 50, "the executor keeps running without the learner"
+    in_force = {m.policy_id for _, m in states[n:]}
+    assert len(in_force) == 1, in_force
+    assert next(iter(in_force)).rsplit("/it", 1)[1] in (str(done), str(done - 1))
     restarted = NodeProcess("learner", ros_env, tmp_path, "learner.yaml", params)
     procs.append(restarted)
     probe.wait_for(lambda: f"resumed from {tmp_path / 'ck.npz'}: iteration {done}," in restarted.output(), 60,
