@@ -7,28 +7,12 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from dexrl_msgs.msg import LearnerProgress, PolicyParams, TaskState
 from dexrl_ros.nodes import common
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from graph_util import NodeProcess, Probe  # noqa: E402
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in reversed(started):
-        p.stop()
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    pr = Probe(rclpy_context)
-    yield pr
-    pr.close()
+from graph_util import NodeProcess  # noqa: E402
 
 
 def graph(procs, env, tmp, learner_params, backend="kinematic", wait_for_policies=True):

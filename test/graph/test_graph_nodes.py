@@ -22,7 +22,7 @@ from dexrl_ros.nodes import common
 from dexrl_ros.nodes.convert import policy_to_msg
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from graph_util import NodeProcess, Probe  # noqa: E402
+from graph_util import NodeProcess  # noqa: E402
 
 KIN = {"backend": "kinematic"}
 #: the status as a log: transient_local like the monitor's, but deep, so no verdict is overwritten
@@ -33,21 +33,6 @@ def set_param(probe, node, name, value):
     v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
     res = probe.call(SetParameters, f"/{node}/set_parameters", SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
     assert res.results[0].successful, res.results[0].reason
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in reversed(started):
-        p.stop()
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    pr = Probe(rclpy_context)
-    yield pr
-    pr.close()
 
 
 def start(procs, *args, **kw):

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from dexrl_msgs.msg import LearnerProgress
 from dexrl_ros.nodes import common
@@ -16,14 +15,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from graph_util import NodeProcess, Probe  # noqa: E402
 
 BIN = Path(sys.executable).parent
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in reversed(started):
-        p.stop()
 
 
 def test_offline_learning_reproduces_live_policy(procs, rclpy_context, ros_env, tmp_path):
