@@ -84,6 +84,7 @@ class PolicyExecutor(Node):
         # episode ids continue after the newest recorded one (the collector's transient_local history):
         # a restarted executor must not reuse ids, the collector refuses to overwrite a finished bag
         self.max_announced = -1
+        self._t_up = time.monotonic()
         self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
         self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
@@ -309,9 +310,15 @@ class PolicyExecutor(Node):
         else:
             self.get_logger().warning(f"safety reset refused: {res.message}", throttle_duration_sec=2.0)
 
+    #: the first episode waits this long [s] after start for the collector's announcement history
+    #: (transient_local): starting before it arrives reused the ids of recorded episodes
+    HISTORY_WAIT = 2.0
+
     def _start(self):
         if not self.resetting:
             return
+        if self.episodes_done == 0 and self.max_announced < 0 and time.monotonic() - self._t_up < self.HISTORY_WAIT:
+            return  # the timer retries
         self.resetting = False
         self._reset_seq_done = False
         # first episode after a (re)start: + 2, the episode an earlier executor died in (max_announced + 1)
