@@ -137,6 +137,9 @@ class PolicyExecutor(Node):
 
     def _on_announced(self, msg):
         self.max_announced = max(self.max_announced, int(msg.episode_id))
+        self._t_announced = time.monotonic()
+
+    _t_announced = 0.0
 
     def _on_progress(self, msg):
         if msg.converged:
@@ -312,13 +315,15 @@ class PolicyExecutor(Node):
 
     #: the first episode waits this long [s] after start for the collector's announcement history
     #: (transient_local): starting before it arrives reused the ids of recorded episodes
-    HISTORY_WAIT = 2.0
+    HISTORY_WAIT = 2.0  # (0.3 s without a new announcement ends the wait earlier)
 
     def _start(self):
         if not self.resetting:
             return
-        if self.episodes_done == 0 and self.max_announced < 0 and time.monotonic() - self._t_up < self.HISTORY_WAIT:
-            return  # the timer retries
+        now = time.monotonic()
+        if self.episodes_done == 0 and now - self._t_up < self.HISTORY_WAIT and (
+                self.max_announced < 0 or now - self._t_announced < 0.3):
+            return  # the history is not in yet, or still arriving (a burst of up to 5000): the timer retries
         self.resetting = False
         self._reset_seq_done = False
         # first episode after a (re)start: + 2, the episode an earlier executor died in (max_announced + 1)
