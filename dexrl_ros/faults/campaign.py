@@ -347,6 +347,13 @@ class Campaign:
         return path
 
     def start_graph(self):
+        # a node left over in this domain (a leaked process of an earlier run) would answer for our
+        # graph: e.g. a stray safety monitor keeps the driver's heartbeat fresh after our monitor died
+        self.obs.spin(1.5)
+        strays = sorted(set(self.obs.node.get_node_names()) - {self.obs.node.get_name()})
+        if strays:
+            raise RuntimeError(f"ROS_DOMAIN_ID {self.env['ROS_DOMAIN_ID']} already has nodes {strays}: "
+                               "a leftover process of another run; stop it first")
         for name in NODES:
             self.procs[name] = NodeProc(name, self._command(name), self.env, self.logs)
         for name, p in self.procs.items():

@@ -2,6 +2,7 @@
 real safety monitor, policy executor and learner. The monitor never crashes and fails safe
 (stopped); the executor keeps its policy; the learner keeps learning and its checkpoint."""
 
+import atexit
 import math
 import time
 
@@ -84,6 +85,17 @@ class MonitorRig:
 _rig = {}  # one monitor process for all examples of one test run
 
 
+def _stop_rig():
+    # also when the test fails half-way: a monitor left running in a domain that is leased again
+    # later would answer for another graph's frames
+    if "rig" in _rig:
+        _rig["rig"].proc.stop()
+        _rig.clear()
+
+
+atexit.register(_stop_rig)
+
+
 @DDS
 @given(case=st.one_of(
     st.tuples(st.just("fingers"), st.sampled_from([0, 1, 3, 5])),
@@ -153,6 +165,8 @@ def test_monitor_judges_content_not_stamps(rclpy_context, ros_env, tmp_path):
         probe.wait_for(lambda: rig.status[-1][1].stopped, 5, "the watchdog")
         assert rig.status[-1][1].reason == SafetyStatus.REASON_STALE and time.monotonic() - t0 >= 1.9
     finally:
+        if "rig" in locals():
+            rig.proc.stop()
         probe.close()
 
 
@@ -220,5 +234,4 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
 def test_zz_monitor_rig_teardown():
     if "rig" in _rig:
         assert _rig["rig"].proc.alive(), "the monitor survived every malformed message"
-        _rig["rig"].proc.stop()
-        _rig.clear()
+    _stop_rig()
