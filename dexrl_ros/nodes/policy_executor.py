@@ -84,7 +84,6 @@ class PolicyExecutor(Node):
         # episode ids continue after the newest recorded one (the collector's transient_local history):
         # a restarted executor must not reuse ids, the collector refuses to overwrite a finished bag
         self.max_announced = -1
-        self._t_up = time.monotonic()
         self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
         self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
@@ -137,9 +136,6 @@ class PolicyExecutor(Node):
 
     def _on_announced(self, msg):
         self.max_announced = max(self.max_announced, int(msg.episode_id))
-        self._t_announced = time.monotonic()
-
-    _t_announced = 0.0
 
     def _on_progress(self, msg):
         if msg.converged:
@@ -313,17 +309,9 @@ class PolicyExecutor(Node):
         else:
             self.get_logger().warning(f"safety reset refused: {res.message}", throttle_duration_sec=2.0)
 
-    #: the first episode waits this long [s] after start for the collector's announcement history
-    #: (transient_local): starting before it arrives reused the ids of recorded episodes
-    HISTORY_WAIT = 2.0  # (0.3 s without a new announcement ends the wait earlier)
-
     def _start(self):
         if not self.resetting:
             return
-        now = time.monotonic()
-        if self.episodes_done == 0 and now - self._t_up < self.HISTORY_WAIT and (
-                self.max_announced < 0 or now - self._t_announced < 0.3):
-            return  # the history is not in yet, or still arriving (a burst of up to 5000): the timer retries
         self.resetting = False
         self._reset_seq_done = False
         # first episode after a (re)start: + 2, the episode an earlier executor died in (max_announced + 1)
