@@ -15,7 +15,7 @@ PYTEST_ARGS ?=
 # Tests using DDS pick their own ROS_DOMAIN_IDs; no test may see another machine's nodes.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: setup test demo bench faults clean distclean
+.PHONY: setup test demo bench faults faults-short clean distclean
 
 setup: $(VENV)/.stamp-layout
 
@@ -67,6 +67,9 @@ bench: setup
 
 faults: setup
 	$(VENV)/bin/dexrl faults run --full
+
+faults-short: setup
+	$(VPY) -m pytest -q -m campaign test/faults/test_campaign_short.py
 
 clean:
 	rm -rf build

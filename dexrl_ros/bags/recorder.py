@@ -64,6 +64,7 @@ class _Episode:
         self.ret = 0.0
         self.policy_id = ""
         self.nonfinite_rewards = 0
+        self.last_step = -1
 
 
 class EpisodeRecorder:
@@ -123,14 +124,21 @@ class EpisodeRecorder:
                 self._write(self.task_state_topic, t, data)
             return done
         eid = int(ts.episode_id)
+        step = int(ts.step)
         if self.episode is not None and eid != self.episode.id:
             done.append(self._finish(REASON_ABORTED, "aborted: next episode started without an end"))
+        elif self.episode is not None and step == 0 and self.episode.last_step >= 0:
+            # the same id starts again (a restarted executor reusing ids): never merge two episodes
+            done.append(self._finish(REASON_ABORTED, "aborted: its episode id started again"))
         if self.episode is None:
-            if eid in self.finished_ids:
+            if eid in self.finished_ids and step != 0:
                 self.stats["late_task_state"] += 1  # a task state of an episode already closed
                 return done
+            if eid in self.finished_ids:
+                self.stats["reused_episode_id"] += 1  # a new episode under a used id: a bag of its own
             self._open(eid, t)
         ep = self.episode
+        ep.last_step = max(ep.last_step, step)
         self._write(self.task_state_topic, t, data)
         ep.steps += 1
         r = float(ts.reward)
@@ -149,6 +157,10 @@ class EpisodeRecorder:
     def _open(self, eid, t):
         t0 = time.perf_counter_ns()
         name = episode_name(eid)
+        k = 0
+        while (self.run_dir / name).exists():
+            k += 1  # an id used before (restarted executor): episode_<id>_r<k>, never overwrite or merge
+            name = f"{episode_name(eid)}_r{k}"
         writer = BagWriter(self.run_dir / name, self.topics, compress=self.compress, qos=self.qos)
         writer.set_custom_data("dexrl.episode_id", eid)
         for k, v in self.custom_data.items():

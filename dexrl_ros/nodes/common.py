@@ -225,6 +225,12 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     argv = sys.argv if args is None else args
+    import os
+
+    # localhost-only discovery unless the user chose otherwise (rcl's own default is SUBNET);
+    # see README "Opening a graph to other hosts"
+    if not any(os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS")):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     try:
         # our own SIGINT/SIGTERM handling: the callback in progress finishes, then the loop ends
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)

@@ -1,0 +1,35 @@
+"""A restarted executor may reuse episode ids: the recorder never merges two episodes into one
+bag, never drops the new one, never overwrites a finished bag."""
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import synth  # noqa: E402
+
+from dexrl_ros.bags.recorder import EpisodeRecorder  # noqa: E402
+from dexrl_ros.bags.transitions import transitions_from_bag  # noqa: E402
+
+
+def _feed(rec, msgs):
+    out = []
+    for topic, t, data in msgs:
+        out += rec.on_message(topic, data, t)
+    return out
+
+
+def test_reused_ids_get_bags_of_their_own(tmp_path):
+    rec = EpisodeRecorder(tmp_path, synth.TOPICS, "/task_state")
+    s1 = _feed(rec, synth.episode_messages(3, 10, "truncated"))
+    # the same id again, finished (restart after the episode was closed)
+    s2 = _feed(rec, synth.episode_messages(3, 8, "terminal", t0_ns=1_800_000_000_000_000_000))
+    # the same id again while open: the first run of it has no end when the second starts
+    s3 = _feed(rec, synth.episode_messages(4, 5, None, t0_ns=1_900_000_000_000_000_000))
+    s3 += _feed(rec, synth.episode_messages(4, 6, "truncated", t0_ns=1_950_000_000_000_000_000))
+    paths = [Path(s.bag_path).name for s in s1 + s2 + s3]
+    assert paths == ["episode_000003", "episode_000003_r1", "episode_000004", "episode_000004_r1"]
+    assert [s.steps for s in s1 + s2 + s3] == [10, 8, 5, 6], "no episode merged into another"
+    assert rec.stats["reused_episode_id"] == 2
+    for s, n in zip(s1 + s2 + s3, (9, 7, 4, 5)):
+        assert len(transitions_from_bag(s.bag_path)) == n
