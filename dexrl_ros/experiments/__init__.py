@@ -4,3 +4,14 @@
 - :mod:`.policy_iteration` -- Fig 3.4: AC-REPS vs epsilon-greedy learning curves.
 - :mod:`.commands` -- the ``dexrl experiment`` CLI group.
 """
+
+
+def write_csv(rows, path, fields):
+    """Write dict rows to a CSV file with the given column order."""
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in fields})

@@ -15,7 +15,6 @@ way, and the average reward of the greedy policy of theta over ``eval_episodes``
 
 from __future__ import annotations
 
-import csv
 import os
 
 import numpy as np
@@ -24,6 +23,7 @@ from ..learning.features import ProductFeatures, RBFFeatures
 from ..learning.lstd import lstd_solve, lstd_statistics, search_lambda
 from ..learning.policy import GreedyPolicy
 from ..learning.toy import ToySystem
+from . import write_csv
 
 FIELDS = ("repetition", "noise_variance", "train_size", "method", "lam", "mstde", "avg_reward")
 
@@ -99,14 +99,6 @@ def summarise(rows, tolerance=0.1):
     return out
 
 
-def write_csv(rows, path):
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r[k] for k in FIELDS})
-
-
 def plot(rows, noise_variance, path, title=""):
     import matplotlib
 
@@ -155,7 +147,7 @@ def run(cfg, seed, repetitions, out, bandwidth=None, reading=None, progress=True
             for r in run_repetition(cfg, seeds[rep], noise, bandwidth, reading):
                 r["repetition"] = rep
                 rows.append(r)
-    write_csv(rows, os.path.join(out, "lstd_data_size.csv"))
+    write_csv(rows, os.path.join(out, "lstd_data_size.csv"), FIELDS)
     summary = summarise(rows)
     import json
 

@@ -11,7 +11,6 @@ its deterministic version (Gaussian mean / greedy).
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 
@@ -19,6 +18,7 @@ import numpy as np
 
 from ..learning.iteration import run_policy_iteration
 from ..learning.toy import ToySystem
+from . import write_csv
 
 METHODS = ("acreps", "epsilon_greedy")
 FIELDS = ("repetition", "method", "iteration", "n_samples", "eval_reward", "eval_reward_mean",
@@ -76,14 +76,6 @@ def summarise(rows):
     return out
 
 
-def write_csv(rows, path):
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r[k] for k in FIELDS})
-
-
 def plot(summary, path, repetitions):
     import matplotlib
 
@@ -126,7 +118,7 @@ def run(cfg, seed, repetitions, out, learner_overrides=None, progress=True):
         for r in run_repetition(cfg, seeds[rep], learner_overrides):
             r["repetition"] = rep
             rows.append(r)
-    write_csv(rows, os.path.join(out, "policy_iteration.csv"))
+    write_csv(rows, os.path.join(out, "policy_iteration.csv"), FIELDS)
     summary = summarise(rows)
     with open(os.path.join(out, "policy_iteration_summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
