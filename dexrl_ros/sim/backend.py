@@ -221,6 +221,29 @@ class HandBackend(abc.ABC):
     def close(self):
         pass
 
+    def _observation(self, q, qdot, effort, targets, tips, frame, force, object_position):
+        """The HandObservation of one frame: joint arrays (16,), fingertip centres (4, 3), a
+        BioTac frame dict (:meth:`BioTacModel.step`), normal forces (4,), object centre (3,)."""
+        return HandObservation(
+            joint_names=self.joint_names,
+            joint_positions=q,
+            joint_velocities=qdot,
+            joint_efforts=effort,
+            joint_targets=targets,
+            fingertip_positions=tips,
+            relative_tip=np.array([tips[0, 0] - tips[3, 0], tips[0, 2] - tips[3, 2]]),
+            pdc=frame["pdc"],
+            tdc=frame["tdc"],
+            tac=frame["tac"],
+            pac=frame["pac"],
+            electrodes=frame["electrodes"],
+            pressure=frame["pdc"] - float(self.cfg["biotac"]["pdc_baseline"]),
+            normal_force=force,
+            object_width=self.object_width,
+            object_position=object_position,
+            time=self.time,
+        )
+
     @property
     def thresholds(self):
         return task.thresholds(self.cfg)

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from . import hand_spec, task
-from .backend import HandBackend, HandObservation, PinchController
+from .backend import HandBackend, PinchController
 from .biotac import BioTacModel
 
 CONTACT_OFFSET = hand_spec.CONTACT_OFFSET  # first contact at d0 = width + ~22 mm, as on the MuJoCo hand
@@ -48,7 +48,6 @@ class KinematicBackend(HandBackend):
         b = self.cfg["biotac"]
         self._S = b["pdc_saturation"]
         self._g = b["pdc_gain"]
-        self._base = b["pdc_baseline"]
         q0 = hand_spec.nominal_posture()
         chains = self.ctrl.chains
         self._ring_tip = chains[2].fk(hand_spec.RING_PARK_Q)
@@ -96,25 +95,7 @@ class KinematicBackend(HandBackend):
         dirs[3] = self._R_thumb.T @ (-u)
         bt = self.biotac.step(force, dirs, self.rng)
         tips = np.array([ti, tm, self._ring_tip, tt])
-        self._obs = HandObservation(
-            joint_names=self.joint_names,
-            joint_positions=q.copy(),
-            joint_velocities=qdot,
-            joint_efforts=np.zeros(16),
-            joint_targets=q.copy(),
-            fingertip_positions=tips,
-            relative_tip=np.array([dx, dz]),
-            pdc=bt["pdc"],
-            tdc=bt["tdc"],
-            tac=bt["tac"],
-            pac=bt["pac"],
-            electrodes=bt["electrodes"],
-            pressure=bt["pdc"] - self._base,
-            normal_force=force,
-            object_width=self.object_width,
-            object_position=0.5 * (ti + tt),
-            time=self.time,
-        )
+        self._obs = self._observation(q.copy(), qdot, np.zeros(16), q.copy(), tips, bt, force, 0.5 * (ti + tt))
         return self._obs
 
     # --- interface -----------------------------------------------------------------------

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 from . import hand_spec as hs
-from .backend import HandBackend, HandObservation, PinchController
+from .backend import HandBackend, PinchController
 from .biotac import BioTacModel
 from .model import build_model
 
@@ -41,7 +41,6 @@ class MujocoBackend(HandBackend):
         self.n_sub = int(round(self.control_dt / m.opt.timestep))
         self.ctrl = PinchController(cfg, cfg["mujoco"]["ik_iterations"])
         self.biotac = BioTacModel(cfg, self.control_dt)
-        self._base = cfg["biotac"]["pdc_baseline"]
         self._gravity = np.array(cfg["object"]["gravity"], float)
         self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in hs.JOINT_NAMES])
         self._dadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in hs.JOINT_NAMES])
@@ -130,25 +129,8 @@ class MujocoBackend(HandBackend):
         force, dirs = self._contacts()
         bt = self.biotac.step(force, dirs, self.rng)
         tips = d.site_xpos[self._sites].copy()
-        self._obs = HandObservation(
-            joint_names=self.joint_names,
-            joint_positions=d.qpos[self._qadr].copy(),
-            joint_velocities=d.qvel[self._dadr].copy(),
-            joint_efforts=d.actuator_force.copy(),
-            joint_targets=self.ctrl.q.copy(),
-            fingertip_positions=tips,
-            relative_tip=np.array([tips[0, 0] - tips[3, 0], tips[0, 2] - tips[3, 2]]),
-            pdc=bt["pdc"],
-            tdc=bt["tdc"],
-            tac=bt["tac"],
-            pac=bt["pac"],
-            electrodes=bt["electrodes"],
-            pressure=bt["pdc"] - self._base,
-            normal_force=force,
-            object_width=self.object_width,
-            object_position=d.xpos[self._obj_body].copy(),
-            time=self.time,
-        )
+        self._obs = self._observation(d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(), d.actuator_force.copy(),
+                                      self.ctrl.q.copy(), tips, bt, force, d.xpos[self._obj_body].copy())
         return self._obs
 
     def _advance(self):
