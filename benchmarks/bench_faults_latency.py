@@ -258,7 +258,7 @@ def main():
                     _node("sample_collector", env, log_dir, {"output_dir": f"{log_dir}/bags"}),
                     _node("learner", env, log_dir, {"checkpoint": f"{log_dir}/ck.npz", "policy_out": "''",
                                                     "progress_csv": "''", "stop_when_converged": "false"}),
-                    _node("policy_executor", env, log_dir, {"samples_per_policy": 0}),
+                    _node("policy_executor", env, log_dir, {"samples_per_policy": 0, "episode_id_file": f"{log_dir}/ids.json"}),
                 ]
                 time.sleep(8.0)  # the graph up and stepping
             if cond == "flood" and not flood:

@@ -101,7 +101,8 @@ def graph_rate(backend, n, domain, log_dir, learning=False):
                                                          "policy_out": "''", "progress_csv": "''",
                                                          "stop_when_converged": "false", "resume": "false",
                                                          **({} if learning else {"samples_per_iteration": 10**8})}),
-        _start("policy_executor", env, log_dir, "policy_executor.yaml", {} if learning else {"samples_per_policy": 0}),
+        _start("policy_executor", env, log_dir, "policy_executor.yaml",
+               {"episode_id_file": str(Path(log_dir) / f"ids{domain}.json"), **({} if learning else {"samples_per_policy": 0})}),
     ]
     os.environ.update(env)
     rclpy.init()

@@ -14,3 +14,4 @@
     reset_retry: 0.2             # [s]
     samples_per_policy: 2000     # = the learner's samples_per_iteration: collect, then wait for the new policy
     policy_wait_timeout: 60.0    # [s] then go on with the current policy
+    episode_id_file: bags/policy_executor_episode_id.json  # last id started: a restart never repeats an id

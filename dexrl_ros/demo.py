@@ -50,7 +50,7 @@ def run(args):
                f"progress_csv:={out / 'progress.csv'}", f"seed:={args.seed}", "stop_when_converged:=true"]
     if args.max_iterations:
         learner.append(f"max_iterations:={args.max_iterations}")
-    executor = [f"seed:={args.seed}"]
+    executor = [f"seed:={args.seed}", f"episode_id_file:={out / 'policy_executor_episode_id.json'}"]
     if args.samples_per_iteration:
         learner.append(f"samples_per_iteration:={args.samples_per_iteration}")
         executor.append(f"samples_per_policy:={args.samples_per_iteration}")

@@ -15,13 +15,13 @@ random state) plus the keys of the episodes used and the samples not yet iterate
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from dexrl_ros.fileio import write_atomic
 from dexrl_ros.learning.config import learner_config
 from dexrl_ros.learning.iteration import PolicyIteration
 
@@ -102,25 +102,9 @@ class LearnerSession:
 
     def save(self, path) -> Path:
         """Write the checkpoint atomically to ``path`` (an .npz file)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp.npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **{k: np.asarray(v) for k, v in self.state_dict().items()})
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-            dir_fd = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(dir_fd)
-            finally:
-                os.close(dir_fd)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        buf = io.BytesIO()
+        np.savez(buf, **{k: np.asarray(v) for k, v in self.state_dict().items()})
+        return write_atomic(path, buf.getvalue())
 
     @classmethod
     def load(cls, path) -> "LearnerSession":

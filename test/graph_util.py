@@ -31,7 +31,10 @@ class NodeProcess:
         cmd += list(ros_args)
         self.cmd = cmd
         self._log = open(self.log_path, "w")
-        self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+        # cwd: the test's own folder, so files a node writes at a relative default path (bags/...)
+        # never land in the source tree or in another test's way
+        self.proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=self._log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
 
     def alive(self):
         return self.proc.poll() is None

@@ -326,7 +326,8 @@ class Campaign:
                         "progress_csv": str(self.work / "progress.csv"), "seed": s.seed % 1000},
             # samples_per_policy 0: the executor never waits for the learner (it must keep going
             # on the last policy while the learner is dead)
-            "policy_executor": {"seed": s.seed % 1000, "reset_seed": s.seed % 1000, "samples_per_policy": 0},
+            "policy_executor": {"seed": s.seed % 1000, "reset_seed": s.seed % 1000, "samples_per_policy": 0,
+                                "episode_id_file": str(self.work / "policy_executor_episode_id.json")},
         }[name]
         cmd = [str(BIN / name), "--ros-args", "--params-file", str(_config(f"{name}.yaml"))]
         for k, v in params.items():

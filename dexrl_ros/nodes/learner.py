@@ -13,7 +13,6 @@ below the tolerance or the iteration cap is reached; the launcher then shuts the
 ``offline_bags`` (paths of bags or run folders) are learned from at start, before live episodes.
 """
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ from rclpy.node import Node
 
 from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, PolicyParams
 from dexrl_ros import training
+from dexrl_ros.fileio import write_json_atomic
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
 from dexrl_ros.nodes.convert import policy_to_msg
@@ -86,7 +86,7 @@ class Learner(Node):
         policy = self.session.policy
         self.pub_policy.publish(policy_to_msg(policy.to_dict(), self.get_clock().now().to_msg()))
         if self.params["policy_out"]:
-            _write_json_atomic(Path(self.params["policy_out"]), policy.to_dict())
+            write_json_atomic(self.params["policy_out"], policy.to_dict())
 
     def _learn(self, path, what):
         from dexrl_ros.bags.reader import Report
@@ -143,13 +143,6 @@ class Learner(Node):
         if self.session.converged and self.params["stop_when_converged"]:
             self.get_logger().info(f"converged after {self.session.iteration} iterations; learner exits")
             self.shutdown_requested = True
-
-
-def _write_json_atomic(path: Path, data):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("." + path.name + ".tmp")
-    tmp.write_text(json.dumps(data))
-    tmp.replace(path)
 
 
 def main(args=None):

@@ -24,6 +24,7 @@ from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, Finge
                             SafetyStatus, TaskState)
 from dexrl_msgs.srv import ResetEpisode
 from dexrl_ros.execution import EpisodeRunner, Observation
+from dexrl_ros.fileio import EpisodeIdError, EpisodeIdRecord
 from dexrl_ros.learning.policy import GaussianPolicy
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
@@ -47,6 +48,10 @@ PARAMS = (
     Param("samples_per_policy", 0, "After this many samples under one policy, wait for the learner's next policy "
           "before the next episode (the thesis's collect -> evaluate -> improve cycle); 0: never wait. "
           "Set it to the learner's samples_per_iteration.", 0, 10**8),
+    Param("episode_id_file", "bags/policy_executor_episode_id.json",
+          "Record of the last episode id started (written atomically before each episode); a restarted "
+          "executor continues after it, so no id is ever used twice. Empty: keep none (ids start at 1).",
+          read_only=True),
     Param("policy_wait_timeout", 60.0, "Go on with the current policy after waiting this long for a new one [s].",
           0.1, 86400.0),
 )
@@ -63,7 +68,12 @@ class PolicyExecutor(Node):
             raise common.ParameterError(f"task_config: {exc}") from None
         self.runner = EpisodeRunner(self.task_cfg, p["episode_steps"], p["explore"], p["seed"], p["dx_desired"],
                                     p["sample_dx_desired"])
-        self.episode_id = 0
+        try:
+            self.id_record = EpisodeIdRecord(p["episode_id_file"])
+            self.id_record.store(self.id_record.last)  # fail now, not at the first episode, if it cannot be written
+        except (EpisodeIdError, OSError) as exc:
+            raise common.ParameterError(f"episode_id_file: {exc}") from None
+        self.episode_id = self.id_record.last  # the next episode is last + 1
         self.episodes_done = 0
         self.safety = None
         self.tactile = {}  # seq -> msg, waiting for the fingertips of the same seq
@@ -81,8 +91,9 @@ class PolicyExecutor(Node):
         self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
         self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
         self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
-        # episode ids continue after the newest recorded one (the collector's transient_local history):
-        # a restarted executor must not reuse ids, the collector refuses to overwrite a finished bag
+        # second guard against reused ids (an executor without an id file, or a fresh file on another
+        # machine): ids also continue after the newest episode the collector announced (its
+        # transient_local history)
         self.max_announced = -1
         self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
@@ -314,12 +325,17 @@ class PolicyExecutor(Node):
             return
         self.resetting = False
         self._reset_seq_done = False
-        # first episode after a (re)start: + 2, the episode an earlier executor died in (max_announced + 1)
-        # may still be open in the collector; later: only on a collision (history that arrived late)
-        floor = self.max_announced + (2 if self.episodes_done == 0 else 1)
+        # without an id record, the first episode after a (re)start skips max_announced + 1: an earlier
+        # executor may have died in it, and it may still be open in the collector
+        floor = self.max_announced + (2 if self.episodes_done == 0 and self.id_record.path is None else 1)
         if self.max_announced >= 0 and self.episode_id < floor:
             self.get_logger().info(f"episode ids continue after the recorded episode {self.max_announced}")
             self.episode_id = floor
+        try:
+            self.id_record.store(self.episode_id)  # on disk before any sample of the episode is published
+        except OSError as exc:  # keep running (and recording); only a restart could then repeat ids
+            self.get_logger().error(f"cannot write episode_id_file {self.id_record.path}: {exc}",
+                                    throttle_duration_sec=10.0)
         self.runner.start_episode(self.episode_id)
         # the newest frame (the reset's) is step 0: it may already be here
         self.last_seq = self.min_seq - 1

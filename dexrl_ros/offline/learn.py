@@ -13,10 +13,10 @@ final policy to a running executor (``--publish``).
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from pathlib import Path
+
+from dexrl_ros.fileio import write_json_atomic
 
 
 def register(subparsers, guard=lambda f: f):
@@ -106,11 +106,7 @@ def cmd_learn(args):
           f"{time.perf_counter() - t_start:.1f} s: {state}; policy {pol.policy_id}, tr(Sigma) {pol.trace_sigma():.3e}")
     print(f"checkpoint: {args.checkpoint}")
     if args.policy_out:
-        out = Path(args.policy_out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name("." + out.name + ".tmp")
-        tmp.write_text(json.dumps(pol.to_dict()))
-        tmp.replace(out)
+        out = write_json_atomic(args.policy_out, pol.to_dict())
         print(f"policy: {out}")
     if args.publish:
         return _publish(pol, args.publish_wait)

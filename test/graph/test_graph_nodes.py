@@ -242,3 +242,36 @@ def test_dx_desired_is_a_live_parameter(procs, probe, ros_env, tmp_path):
     later = [m for _, m in states[n + 3:]]
     assert later and all(m.dx_desired == pytest.approx(0.004) for m in later)
     assert all(m.state_raw[2] == pytest.approx(0.004) for m in later)
+
+
+def test_restarted_executor_never_repeats_an_episode_id(procs, probe, ros_env, tmp_path):
+    """kill -9 of the executor mid-episode, with no collector running (so no announcement history
+    to continue from): the restarted executor continues after the ids in its episode_id_file."""
+    states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
+    pub = probe.node.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
+    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", KIN)
+    pub.publish(policy_to_msg(_const_policy([0.0, 0.0], "Z")))
+    params = {"explore": False, "episode_steps": 10, "samples_per_policy": 0}
+    ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", params)
+    probe.wait_for(lambda: len({m.episode_id for _, m in states}) >= 3, 30, "three episodes")
+    ex.kill()
+    first = {m.episode_id for _, m in states}
+    record = json.loads((tmp_path / "bags" / "policy_executor_episode_id.json").read_text())
+    assert record["last_episode_id"] == max(first), "the default record (relative to the cwd) holds the last id"
+    n = len(states)
+    start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", params)
+    probe.wait_for(lambda: len({m.episode_id for _, m in states[n:]}) >= 2, 30, "episodes after the restart")
+    second = [m.episode_id for _, m in states[n:]]
+    assert min(second) == max(first) + 1, "ids continue right after the last one started"
+    assert second == sorted(second)
+
+
+def test_executor_refuses_a_corrupt_episode_id_file(procs, ros_env, tmp_path):
+    bad = tmp_path / "ids.json"
+    bad.write_text('{"last_episode_id": -3}')
+    ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", {"episode_id_file": str(bad)})
+    assert ex.proc.wait(20) == 2
+    out = ex.output()
+    assert "episode_id_file" in out and str(bad) in out and "-3" in out
+    assert bad.read_text() == '{"last_episode_id": -3}', "the file is left for the user to look at"
