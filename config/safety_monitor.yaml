@@ -14,5 +14,6 @@
     check_joint_limits: true
     joint_margin: 0.05               # [rad]
     require_fingertips: true
+    start_stopped: true              # a (re)started monitor stays stopped until the first reset
     heartbeat_rate: 20.0             # [Hz]
     expected_fingers: 4

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # reason codes (the same numbers as dexrl_msgs/SafetyStatus REASON_*)
-NONE, OVER_PRESSURE, WORKSPACE, NON_FINITE, OUT_OF_RANGE, STALE, COMMAND_BOUNDS, MANUAL, MONITOR_LOST = range(9)
+NONE, OVER_PRESSURE, WORKSPACE, NON_FINITE, OUT_OF_RANGE, STALE, COMMAND_BOUNDS, MANUAL, MONITOR_LOST, STARTUP = range(10)
 REASON_NAMES = {
     NONE: "ok",
     OVER_PRESSURE: "over-pressure",
@@ -35,6 +35,7 @@ REASON_NAMES = {
     COMMAND_BOUNDS: "command outside the action bounds",
     MANUAL: "manual stop",
     MONITOR_LOST: "safety monitor lost",
+    STARTUP: "monitor started",
 }
 
 ADC_MAX = 4095
@@ -256,6 +257,11 @@ class SafetyJudge:
                 self._latch(v, now)
             return v
         return OK
+
+    def start_stopped(self, now: float):
+        """Latch the start-up stop: a (re)started monitor does not know whether a stop was latched
+        before it died, so it stays stopped until a reset finds a fresh frame that passes."""
+        self._latch(Verdict(STARTUP, "monitor.start", 0.0, 0.0, "monitor (re)started: stopped until reset"), now)
 
     def manual_stop(self, now: float, text: str = "stop requested"):
         self._latch(Verdict(MANUAL, "manual", 0.0, 0.0, text), now)

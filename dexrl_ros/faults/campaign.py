@@ -9,7 +9,8 @@ over-pressure   no command is ever applied to a sensor frame whose pdc is above 
                 was taken on and its max pdc; cross-checked at the end against the tactile
                 frames recorded in the bags)
 monitor death   after the safety monitor is killed, no command is applied later than the
-                driver's ``monitor_timeout`` (plus one sampling period) after the kill
+                driver's ``monitor_timeout`` (plus one sampling period) after the kill; the
+                restarted monitor's first status is the latched start-up stop (``start_stopped``)
 episodes       every finished episode bag reads back (dexrl_ros.bags reader + transitions) and is
                 complete (its task states consecutive, as many as its metadata says, ending in an
                 end flag or an 'aborted' close); every announced episode is on disk; each
@@ -18,6 +19,8 @@ resume          a killed learner resumes at the iteration of its checkpoint (nev
                 never from an unreadable file), and its next iteration is the following one
 policy          while the learner is dead the executor keeps running on the last policy the
                 learner published
+ids             no episode id is started twice (a restarted executor continues after the ids in
+                its ``episode_id_file``)
 recovery        after every restart task samples flow again (the graph is not left stalled)
 
 Over-pressure is also injected at random moments (the driver's ``fault_pdc_offset`` hook), so
@@ -102,7 +105,9 @@ class Tally:
     bags_read: int = 0  # finished bags read back in full with the dexrl_ros.bags reader
     tail_fragments: int = 0  # bags that start mid-episode (the rest of the episode open at a collector kill)
     unrecorded: int = 0  # episodes run entirely while the collector was down (nothing could record them)
-    ids_reused: int = 0  # episode ids started twice (a restarted executor): the collector cannot record them
+    ids_reused: int = 0  # episode ids started twice (a restarted executor)
+    monitor_started_clear: int = 0  # a restarted monitor whose first status was not the start-up stop
+    monitor_restarts_checked: int = 0
     resumes: int = 0
     resumes_bad: int = 0  # from scratch, wrong iteration, or refused checkpoint
     policy_kept: int = 0
@@ -117,7 +122,7 @@ class Tally:
     def broken(self) -> int:
         return (self.estop_missed + self.overpressure_applied + self.episodes_bad + self.episodes_missing
                 + max(0, self.episodes_lost - self.lost_allowed) + self.resumes_bad + self.policy_broken
-                + self.unrecovered + self.ids_reused)
+                + self.unrecovered + self.ids_reused + self.monitor_started_clear)
 
 
 class NodeProc:
@@ -178,7 +183,9 @@ class Observer:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
-        from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, PolicyParams, TaskState
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, PolicyParams, SafetyStatus, TaskState
         from dexrl_ros.nodes import common
 
         self.ctx = Context()
@@ -190,7 +197,13 @@ class Observer:
         self.states = []  # (t, episode_id, step, policy_id, terminal or truncated)
         self.episodes = []  # (t, episode_id, steps, bag_path)
         self.progress = []  # (t, iteration, samples)
+        self.safety = []  # (t, status seq, stopped, reason)
         n = self.node
+        # every status, not only the newest: a restarted monitor's first one must be a stop
+        status_log = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        n.create_subscription(SafetyStatus, common.TOPIC_SAFETY,
+                              lambda m: self.safety.append((time.monotonic(), m.seq, m.stopped, m.reason)), status_log)
         n.create_subscription(PolicyParams, common.TOPIC_POLICY,
                               lambda m: self.policies.append((time.monotonic(), m.policy_id, m.iteration)),
                               common.QOS_LATCHED)
@@ -437,6 +450,8 @@ class Campaign:
             self._collector_back.append((t_kill, len(self.obs.episodes), t_ready))
         if victim == "learner":
             detail += self._learner_resumed(i, p)
+        if victim == "safety_monitor":
+            detail += self._monitor_restarted(i, t_restart)
         if not self.obs.wait(lambda: len(self.obs.states) > n_states + 20, s.recover_timeout):
             self.tally.unrecovered += 1
             self.tally.fail(f"kill {i}: no task samples within {s.recover_timeout:.0f} s after restarting {victim}")
@@ -475,6 +490,20 @@ class Campaign:
         stop_ms = 1000.0 * ((last_applied or t_kill) - t_kill)
         self.tally.monitor_stop_ms.append(stop_ms)
         return f"(last command applied {stop_ms:.0f} ms after the kill; {blocked_after} periods opening the grip)"
+
+    def _monitor_restarted(self, i, t_restart):
+        """The first status of the new monitor must be the latched start-up stop: it cannot know
+        whether a stop was latched before the kill."""
+        from dexrl_msgs.msg import SafetyStatus
+
+        self.obs.wait(lambda: any(t > t_restart for t, *_ in self.obs.safety), 5.0)
+        first = next((x for x in self.obs.safety if x[0] > t_restart), None)
+        self.tally.monitor_restarts_checked += 1
+        if first is None or not first[2] or first[3] != SafetyStatus.REASON_STARTUP:
+            self.tally.monitor_started_clear += 1
+            self.tally.fail(f"kill {i}: the restarted monitor's first status was {first} (not the start-up stop)")
+            return " (restarted monitor NOT stopped)"
+        return " (restarted monitor came up stopped)"
 
     def _ckpt_iteration(self):
         if not self.ckpt.exists():
@@ -654,9 +683,7 @@ class Campaign:
             if name not in self._checked_bags:
                 self.tally.episodes_missing += 1
                 self.tally.fail(f"announced episode {name} is not on disk")
-        # episodes the executor ran (task states seen) whose head is on no finished bag.  Episode
-        # ids restart when the executor restarts: count by (executor incarnation, id) through the
-        # order of the task states
+        # episodes the executor ran (task states seen) whose head is on no finished bag
         for t_kill, k, t_ready in self._collector_back:
             later = [e[0] for e in self.obs.episodes[k:] if e[2] > 0]  # not the re-announcement of the newest bag
             t_back = later[0] if later else math.inf
@@ -668,7 +695,8 @@ class Campaign:
                 if eid in started:
                     self.tally.ids_reused += 1
                     if self.tally.ids_reused <= 3:
-                        self.tally.fail(f"episode id {eid} started twice (the collector cannot record the second)")
+                        self.tally.fail(f"episode id {eid} started twice (its second run is recorded as a separate "
+                                        "_r<k> bag, but ids are meant to be unique)")
                 started.setdefault(eid, t)
         seen = collections.Counter(eid for _, eid, _, _, _ in self.obs.states)
         with_head = set()
@@ -782,6 +810,8 @@ class Campaign:
             ("learner resumes wrong", t.resumes_bad, f"{t.resumes} resumes from the checkpoint"),
             ("executor lost the policy while the learner was dead", t.policy_broken, f"{t.policy_kept} windows kept"),
             ("graph not recovered after a restart", t.unrecovered, ""),
+            ("restarted monitor not stopped until reset", t.monitor_started_clear,
+             f"{t.monitor_restarts_checked} monitor restarts checked"),
         ]
         for name, n, note in checks:
             lines.append(f"  {'OK ' if n == 0 else 'BAD'} {name:<52} {n:>4}   {note}")

@@ -42,6 +42,8 @@ PARAMS = (
     Param("joint_margin", 0.05, "Tolerance on the joint ranges [rad].", 0.0, 1.0),
     Param("require_fingertips", True, "A frame counts as judged only when its fingertip positions were judged too.",
           read_only=True),
+    Param("start_stopped", True, "Start latched (reason STARTUP) until the first reset: a monitor restarted "
+          "after a crash cannot know whether a stop was latched before.", read_only=True),
     Param("heartbeat_rate", 20.0, "Rate of periodic status messages and watchdog checks [Hz].", 1.0, 1000.0, read_only=True),
     Param("expected_fingers", 4, "Number of fingers in a tactile frame.", 1, 8, read_only=True),
 )
@@ -84,6 +86,8 @@ class SafetyMonitor(Node):
             self.judge = safety.SafetyJudge(self._limits(p, *self._joint_range))
         except ValueError as exc:
             raise common.ParameterError(str(exc)) from None
+        if p["start_stopped"]:
+            self.judge.start_stopped(time.monotonic())
         common.live_params(self, PARAMS, p, lambda *_: self._update_limits())
         self._parts = {}  # seq -> set of judged parts
         self._seq = 0

@@ -11,6 +11,7 @@ uint8 REASON_STALE = 5           # sensor data older than the watchdog timeout
 uint8 REASON_COMMAND_BOUNDS = 6  # a command outside the action bounds
 uint8 REASON_MANUAL = 7          # stop requested by a user
 uint8 REASON_MONITOR_LOST = 8    # used by the hand driver: no status from the monitor in time
+uint8 REASON_STARTUP = 9         # the monitor (re)started (start_stopped): stopped until the first reset
 
 std_msgs/Header header
 uint64 seq                 # counter of status messages

@@ -143,6 +143,24 @@ def test_reset_refused_while_condition_holds(bad, value):
     assert ok, text
 
 
+def test_start_up_stop_needs_a_fresh_good_frame():
+    j = judge()
+    j.start_stopped(0.0)
+    assert j.stopped and j.trip.reason == safety.STARTUP
+    ok, text = j.reset(0.1)
+    assert not ok and "no sensor frame" in text
+    bad = good_frame(1)
+    bad.pdc = np.full(4, 2400.0)
+    j.on_frame(bad, 0.2)
+    assert j.trip.reason == safety.STARTUP, "the first latched reason stays"
+    assert not j.reset(0.21)[0], "the over-pressure frame keeps it stopped"
+    j.on_frame(good_frame(2), 0.3)
+    assert not j.reset(0.3 + j.limits.stale_timeout + 0.01)[0], "a stale frame does not clear it"
+    j.on_frame(good_frame(3), 1.0)
+    ok, text = j.reset(1.01)
+    assert ok and not j.stopped, text
+
+
 def test_judge_limits_reject_bad_config():
     for kw in ({"workspace_lower": (0.2, 0, 0)}, {"action_lower": (0.2, 0.2)}, {"pdc_emergency": 5000.0},
                {"stale_timeout": 0.0}, {"workspace_upper": (1.0, 1.0)}):

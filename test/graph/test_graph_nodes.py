@@ -93,14 +93,21 @@ def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, r
     start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
     start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", dict(KIN, command_log=str(log)))
     probe.wait_for(lambda: client.status and client.tac, 20, "driver and monitor")
+    client.pump(0.5)
+    first = client.status[0][1]
+    assert first.stopped and first.reason == SafetyStatus.REASON_STARTUP, "a monitor starts stopped"
+    assert not [e for e in read_log(log) if e["applied"]], "nothing is applied before the first reset"
+    res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
+    assert res.success, res.message
     client.pump(1.0)
     n_before = len([e for e in read_log(log) if e["applied"]])
     assert n_before > 20, "lockstep advanced with commands"
     assert not client.status[-1][1].stopped
+    t_fault = time.time()
     set_param(probe, "hand_driver", "fault_pdc_offset", 600.0)  # every pdc reading now > 2280
     client.pump(1.0)
     t_bad, first_bad = next((t, m) for t, m in client.tac if max(f.pdc for f in m.fingers) > 2280)
-    stopped = [(t, m) for t, m in client.status if m.stopped]
+    stopped = [(t, m) for t, m in client.status if m.stopped and t > t_fault]
     assert stopped, "the monitor latched a stop"
     t_stop, trip = stopped[0]
     assert trip.reason == SafetyStatus.REASON_OVER_PRESSURE and trip.value > 2280 and trip.threshold == 2280
@@ -151,15 +158,24 @@ def test_stale_sensor_trips_watchdog(procs, probe, ros_env, tmp_path):
     pub_f = probe.node.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
     start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml", {"stale_timeout": 0.3})
     probe.wait_for(lambda: pub_t.get_subscription_count() and pub_f.get_subscription_count() and status, 20, "monitor")
-    for seq in range(1, 21):
-        t, f = _frame(seq)
-        pub_f.publish(f), pub_t.publish(t)
-        t_last = time.time()
-        probe.spin_for(0.01)
-    probe.wait_for(lambda: status[-1][1].judged_seq == 20, 5, "frames judged")
+
+    def frames(seqs):
+        for seq in seqs:
+            t, f = _frame(seq)
+            pub_f.publish(f), pub_t.publish(t)
+            t_sent = time.time()
+            probe.spin_for(0.01)
+        probe.wait_for(lambda: status[-1][1].judged_seq == seqs[-1], 5, "frames judged")
+        return t_sent
+
+    frames(range(1, 11))
+    assert status[-1][1].stopped and status[-1][1].reason == SafetyStatus.REASON_STARTUP
+    res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())  # frames keep coming: not stale
+    assert res.success, res.message
+    t_last = frames(range(11, 21))
     assert not status[-1][1].stopped
     probe.wait_for(lambda: status[-1][1].stopped, 5, "watchdog")
-    stop_t, msg = next((t, m) for t, m in status if m.stopped)
+    stop_t, msg = next((t, m) for t, m in status if m.stopped and t > t_last)
     assert msg.reason == SafetyStatus.REASON_STALE
     assert 0.3 <= stop_t - t_last < 0.3 + 0.25, "trips within the timeout plus one heartbeat"
     probe.spin_for(0.3)
