@@ -11,7 +11,12 @@ episode (see :mod:`dexrl_ros.bags.writer`). Episode boundaries come from the tas
 - a TaskState with ``terminal`` or ``truncated`` set ends the episode: the bag is closed and moved
   to its final path, and a summary is returned;
 - a TaskState of another episode while one is open ends the open one as REASON_ABORTED;
-- messages of other topics go to the episode that is open when they arrive.
+- messages of other topics go to the episode that is open when they arrive;
+- task states of an episode whose finished bag was already in ``run_dir`` when the recorder
+  started are dropped (counted as ``already_on_disk``): a restarted collector first receives the
+  executor's task-state history (TRANSIENT_LOCAL), which repeats the episodes the crashed
+  collector had finished. Episodes it had not finished (the open one, those run while no collector
+  was up) are recorded from that history.
 """
 
 from __future__ import annotations
@@ -94,9 +99,21 @@ class EpisodeRecorder:
         self.latched = {}
         self.episode = None
         self.finished_ids = set()
+        self.on_disk_at_start = self._finished_on_disk()
         self.stats = collections.Counter()
         self.write_ns = 0  # time spent in writer.write, for the µs/message figure
         self.episode_io_ns = 0  # time spent opening and finishing episode bags
+
+    def _finished_on_disk(self) -> set:
+        """Ids of the finished episode bags in run_dir (``episode_<id>`` and ``episode_<id>_r<k>``)."""
+        ids = set()
+        for d in self.run_dir.glob("episode_*"):
+            if d.is_dir():
+                try:
+                    ids.add(int(d.name.split("_")[1]))
+                except (IndexError, ValueError):
+                    continue
+        return ids
 
     # -- input ---------------------------------------------------------------------------------
     def on_message(self, topic, data, t_ns=None):
@@ -125,6 +142,9 @@ class EpisodeRecorder:
             return done
         eid = int(ts.episode_id)
         step = int(ts.step)
+        if eid in self.on_disk_at_start:
+            self.stats["already_on_disk"] += 1  # history repeating an episode recorded before this start
+            return done
         if self.episode is not None and eid != self.episode.id:
             done.append(self._finish(REASON_ABORTED, "aborted: next episode started without an end"))
         elif self.episode is not None and step == 0 and self.episode.last_step >= 0:

@@ -34,6 +34,7 @@ import json
 import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -46,6 +47,8 @@ import numpy as np
 from dexrl_ros.faults.domain import DomainLease, dds_env
 
 PKG_ROOT = Path(__file__).resolve().parents[2]
+#: a node's log line: "[INFO] [<wall time s>] [<node>]: <text>"
+_LOG_LINE = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[[^\]]+\]: (.*)$")
 BIN = Path(sys.executable).parent
 NODES = ("hand_driver", "safety_monitor", "policy_executor", "sample_collector", "learner")
 READY = {
@@ -183,9 +186,7 @@ class Observer:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-        from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, PolicyParams, SafetyStatus, TaskState
+        from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, PolicyParams, TaskState
         from dexrl_ros.nodes import common
 
         self.ctx = Context()
@@ -197,13 +198,7 @@ class Observer:
         self.states = []  # (t, episode_id, step, policy_id, terminal or truncated)
         self.episodes = []  # (t, episode_id, steps, bag_path)
         self.progress = []  # (t, iteration, samples)
-        self.safety = []  # (t, status seq, stopped, reason)
         n = self.node
-        # every status, not only the newest: a restarted monitor's first one must be a stop
-        status_log = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        n.create_subscription(SafetyStatus, common.TOPIC_SAFETY,
-                              lambda m: self.safety.append((time.monotonic(), m.seq, m.stopped, m.reason)), status_log)
         n.create_subscription(PolicyParams, common.TOPIC_POLICY,
                               lambda m: self.policies.append((time.monotonic(), m.policy_id, m.iteration)),
                               common.QOS_LATCHED)
@@ -436,7 +431,7 @@ class Campaign:
         if victim in ("sample_collector", "policy_executor") and pre["open_episode"] is not None:
             self.open_at_kill.add(pre["open_episode"])
         n_states = len(self.obs.states)
-        t_restart = time.monotonic()
+        t_restart, t_restart_wall = time.monotonic(), time.time()
         p.start()
         self.tally.restarts[victim] += 1
         if not self._wait_ready(p, 60):
@@ -450,11 +445,11 @@ class Campaign:
             self._collector_back.append((t_kill, len(self.obs.episodes), t_ready))
         if victim == "learner":
             detail += self._learner_resumed(i, p)
-        if victim == "safety_monitor":
-            detail += self._monitor_restarted(i, t_restart)
         if not self.obs.wait(lambda: len(self.obs.states) > n_states + 20, s.recover_timeout):
             self.tally.unrecovered += 1
             self.tally.fail(f"kill {i}: no task samples within {s.recover_timeout:.0f} s after restarting {victim}")
+        if victim == "safety_monitor":
+            detail += self._monitor_restarted(i, p, t_restart_wall)
         detail = f"(up {t_ready - t_restart:.1f} s, samples after {time.monotonic() - t_ready:.1f} s) " + detail
         self._check_command_log()
         t_check = time.monotonic()
@@ -491,19 +486,33 @@ class Campaign:
         self.tally.monitor_stop_ms.append(stop_ms)
         return f"(last command applied {stop_ms:.0f} ms after the kill; {blocked_after} periods opening the grip)"
 
-    def _monitor_restarted(self, i, t_restart):
-        """The first status of the new monitor must be the latched start-up stop: it cannot know
-        whether a stop was latched before the kill."""
-        from dexrl_msgs.msg import SafetyStatus
-
-        self.obs.wait(lambda: any(t > t_restart for t, *_ in self.obs.safety), 5.0)
-        first = next((x for x in self.obs.safety if x[0] > t_restart), None)
+    def _monitor_restarted(self, i, proc, t_restart_wall):
+        """A restarted monitor must come up stopped (it cannot know whether a stop was latched
+        before the kill): no command may be applied between its start and its first successful
+        reset. Checked on the driver's command log (wall time of each decision) against the new
+        monitor's log (the time of the reset it granted)."""
         self.tally.monitor_restarts_checked += 1
-        if first is None or not first[2] or first[3] != SafetyStatus.REASON_STARTUP:
+
+        def first_reset():
+            for line in proc.output().splitlines():
+                m = _LOG_LINE.match(line)
+                if m and m.group(2).startswith("reset request: reset"):
+                    return float(m.group(1))
+            return math.inf
+
+        self.obs.wait(lambda: math.isfinite(first_reset()), 10.0)  # the executor resets it at its next episode
+        t_reset = first_reset()
+        text = proc.output()
+        self.cmdlog.read()
+        early = [e for _, e in self.cmdlog.entries
+                 if e.get("applied") and t_restart_wall <= e.get("wall", -1.0) < t_reset]
+        if "STOP (monitor started)" not in text or early:
             self.tally.monitor_started_clear += 1
-            self.tally.fail(f"kill {i}: the restarted monitor's first status was {first} (not the start-up stop)")
-            return " (restarted monitor NOT stopped)"
-        return " (restarted monitor came up stopped)"
+            self.tally.fail(f"kill {i}: {len(early)} command(s) applied after the monitor restarted and before "
+                            f"its first reset (first: {early[:1]})")
+            return " (restarted monitor NOT stopped until reset)"
+        wait = "no reset yet" if math.isinf(t_reset) else f"reset {t_reset - t_restart_wall:.2f} s after the restart"
+        return f" (restarted monitor stopped until reset: {wait})"
 
     def _ckpt_iteration(self):
         if not self.ckpt.exists():
@@ -521,7 +530,14 @@ class Campaign:
         published = {x[1] for x in self.obs.policies}
         n0 = len(self.obs.states)
         self.obs.spin(max(0.0, down - 0.3))
-        during = [st for st in self.obs.states[n0:] if st[0] > t_kill + 0.5]
+
+        def during_now():
+            return [st for st in self.obs.states[n0:] if st[0] > t_kill + 0.5]
+
+        # stay dead until the window holds samples: an e-stop and reset cycle (an injected pulse)
+        # can pause the executor for a moment, which says nothing about its policy
+        self.obs.wait(lambda: len(during_now()) >= 30, max(0.0, t_kill + 10.0 - time.monotonic()))
+        during = during_now()
         ids = {st[3] for st in during}
         # every sample under a policy the learner had published, the newest ones under its last
         if last is not None and during and ids <= published and during[-1][3] == last:
@@ -810,7 +826,7 @@ class Campaign:
             ("learner resumes wrong", t.resumes_bad, f"{t.resumes} resumes from the checkpoint"),
             ("executor lost the policy while the learner was dead", t.policy_broken, f"{t.policy_kept} windows kept"),
             ("graph not recovered after a restart", t.unrecovered, ""),
-            ("restarted monitor not stopped until reset", t.monitor_started_clear,
+            ("commands applied before a restarted monitor's reset", t.monitor_started_clear,
              f"{t.monitor_restarts_checked} monitor restarts checked"),
         ]
         for name, n, note in checks:

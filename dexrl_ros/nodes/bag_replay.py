@@ -15,12 +15,13 @@ import time
 
 from rclpy.node import Node
 
-from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_STREAM, Param, ParameterError, declare_params, run_node
+from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, Param, ParameterError, declare_params, run_node
 
 NODE_NAME = "bag_replay"
 
 LATCHED_TYPES = {"dexrl_msgs/msg/SafetyStatus", "dexrl_msgs/msg/PolicyParams"}
 EVENT_TYPES = {"dexrl_msgs/msg/EpisodeSummary", "dexrl_msgs/msg/LearnerProgress"}
+TASK_STATE_TYPE = "dexrl_msgs/msg/TaskState"  # the recorder matches only TRANSIENT_LOCAL task states
 
 PARAMS = (
     Param("bag", "", "Bag folder, run folder (all its episode bags in order), .mcap or .db3 to play.",
@@ -88,7 +89,8 @@ class Replay(Node):
             except (ImportError, AttributeError, ValueError):
                 self.get_logger().warning(f"topic {topic}: message type {msgtype} is not installed; not played")
                 continue
-            qos = QOS_LATCHED if msgtype in LATCHED_TYPES else QOS_EVENTS if msgtype in EVENT_TYPES else QOS_STREAM
+            qos = (QOS_LATCHED if msgtype in LATCHED_TYPES else QOS_EVENTS if msgtype in EVENT_TYPES else
+                   QOS_SAMPLES if msgtype == TASK_STATE_TYPE else QOS_STREAM)
             self.pubs[topic] = self.create_publisher(cls, self.remap.get(topic, topic), qos)
         if not self.pubs:
             raise ParameterError(f"parameter 'bag': nothing to play in {self.p['bag']}")

@@ -54,13 +54,19 @@ QOS_STREAM = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
-#: the learning data (task states): reliable and KEEP_ALL on both ends, so a recorder that stalls
-#: for a moment slows the executor down instead of losing samples (KEEP_LAST overwrote
-#: unacknowledged task states: a whole episode went missing in a loaded demo run)
+#: the learning data (task states): reliable and TRANSIENT_LOCAL with a deep KEEP_LAST history
+#: (about 30 s of lockstep samples). A recorder that matches late -- started after the executor,
+#: or restarted after a crash -- first receives the samples it missed, so the episodes run
+#: meanwhile are recorded too. KEEP_LAST never blocks the publisher: with KEEP_ALL a recorder
+#: killed with -9 made every publish block until DDS declared it dead (up to the participant
+#: lease, 20 s), stalling the control loop. A reader must ask for TRANSIENT_LOCAL to get the
+#: history (volatile readers such as test probes see live samples only); publishers of task
+#: states must offer TRANSIENT_LOCAL, or the recorder does not match them.
 QOS_SAMPLES = QoSProfile(
+    depth=10000,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_ALL,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
 )
 #: episode summaries and learner progress: rare, must not be lost, late joiners may catch up.
 #: Deep: a learner busy with an iteration for seconds must find every episode announced meanwhile.

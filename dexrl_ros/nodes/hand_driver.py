@@ -17,12 +17,13 @@ Timing modes
 
 Safety (defence in depth)
     While the monitor reports a stop, or its status is older than ``monitor_timeout`` (a dead
-    monitor), or the driver's own hard limits trip (``hard_pdc_limit``, the workspace box widened
+    monitor: see :func:`status_age`), or the driver's own hard limits trip (``hard_pdc_limit``, the workspace box widened
     by ``hard_workspace_margin``), no command is applied: each period moves the hand towards the
     open, safe posture instead. The driver's own stop is cleared by the next episode reset.
 
 ``command_log`` (a path) makes the driver append one JSON line per control period: the frame the
-decision was taken on (seq, max pdc), whether a command was applied, and why not. The fault
+decision was taken on (seq, max pdc), whether a command was applied, and why not, with the sim
+time and the wall-clock time of the decision. The fault
 campaign checks it against the tactile log.
 """
 
@@ -71,6 +72,24 @@ PARAMS = (
 )
 
 
+#: stamps within this of the wall clock are taken as wall-clock stamps (else: sim time)
+_WALL_STAMP_WINDOW_S = 86400.0
+
+
+def status_age(received_mono, now_mono, stamp_s, now_wall):
+    """Age [s] of the newest safety status: the time since it was received and, when its header
+    stamp is a wall-clock time, the time since the monitor published it, whichever is larger.
+
+    Receive time alone is not enough: a driver stalled for a moment (a DDS write to a dead
+    reader's shared-memory port can block for ~1 s) processes statuses queued before the monitor
+    died as if they were new. Across hosts this needs synchronised clocks; a skew larger than
+    monitor_timeout reads as a lost monitor (the safe side). Stamps in the future count as 0."""
+    age = now_mono - received_mono
+    if stamp_s > 0 and abs(now_wall - stamp_s) < _WALL_STAMP_WINDOW_S:
+        age = max(age, now_wall - stamp_s)
+    return age
+
+
 class HandDriver(Node):
     def __init__(self):
         super().__init__("hand_driver")
@@ -94,7 +113,8 @@ class HandDriver(Node):
         self.pending_since = 0.0
         self.latest_cmd = None  # realtime: newest command
         self.status = None
-        self.status_time = -math.inf
+        self.status_time = -math.inf  # monotonic time the newest status was received
+        self.status_stamp = 0.0  # its header stamp [s]
         self.own_stop = ""  # reason text of the driver's own stop
         self.last_publish = time.monotonic()
         self.applied = 0
@@ -130,7 +150,8 @@ class HandDriver(Node):
             return ""
         if self.status is None:
             return "no safety status yet"
-        if time.monotonic() - self.status_time > self.params["monitor_timeout"]:
+        age = status_age(self.status_time, time.monotonic(), self.status_stamp, time.time())
+        if age > self.params["monitor_timeout"]:
             return "safety monitor lost (no status within monitor_timeout)"
         if self.status.stopped:
             return f"safety stop: {self.status.reason_text}"
@@ -153,6 +174,7 @@ class HandDriver(Node):
     def _on_status(self, msg):
         self.status = msg
         self.status_time = time.monotonic()
+        self.status_stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if self.lockstep:
             self._try_advance()
 
@@ -221,7 +243,7 @@ class HandDriver(Node):
         if self._log:
             self._log.write(json.dumps({"seq": decided_on, "cmd_seq": None if cmd is None else int(cmd.seq),
                                         "applied": applied, "max_pdc": max_pdc, "blocked": blocked,
-                                        "sim_time": round(self.sim_time, 6)}) + "\n")
+                                        "sim_time": round(self.sim_time, 6), "wall": round(time.time(), 6)}) + "\n")
         self._check_own_limits()
         self._publish_frame()
 

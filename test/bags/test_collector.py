@@ -16,7 +16,7 @@ from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, Finge
 from sensor_msgs.msg import JointState
 
 from dexrl_ros.bags.reader import Bag, Report
-from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_STREAM
+from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import synth  # noqa: E402
@@ -41,7 +41,8 @@ def _spin_until(executor, cond, timeout, proc=None):
 
 def test_collector_writes_episode_bags(rclpy_context, ros_env, tmp_path):
     node = Node("collector_test_publisher", context=rclpy_context)
-    pubs = {t: node.create_publisher(cls, t, QOS_LATCHED if t in LATCHED else QOS_STREAM)
+    pubs = {t: node.create_publisher(cls, t, QOS_LATCHED if t in LATCHED else
+                                     QOS_SAMPLES if t == "/task_state" else QOS_STREAM)
             for t, cls in TYPES.items()}
     summaries = []
     node.create_subscription(EpisodeSummary, "/episodes", summaries.append, QOS_EVENTS)
@@ -138,7 +139,7 @@ def test_collector_killed_mid_episode(rclpy_context, ros_env, tmp_path):
     from dexrl_ros.bags.transitions import transitions_from_bag
 
     node = Node("collector_kill_test", context=rclpy_context)
-    pub = node.create_publisher(TaskState, "/task_state", QOS_STREAM)
+    pub = node.create_publisher(TaskState, "/task_state", QOS_SAMPLES)
     tact = node.create_publisher(BioTacArray, "/tactile", QOS_STREAM)
     summaries = []
     node.create_subscription(EpisodeSummary, "/episodes", summaries.append, QOS_EVENTS)

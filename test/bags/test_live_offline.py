@@ -16,7 +16,7 @@ from rclpy.node import Node
 
 from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, TaskState
 
-from dexrl_ros.nodes.common import QOS_EVENTS, QOS_STREAM
+from dexrl_ros.nodes.common import QOS_EVENTS, QOS_SAMPLES
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -41,7 +41,7 @@ def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_pa
     cfg = tmp_path / "learning.yaml"
     cfg.write_text(SMALL)  # 40 samples per iteration, 2x2x2 x 2x2 features
     node = Node("live_offline_test", context=rclpy_context)
-    pub = node.create_publisher(TaskState, "/task_state", QOS_STREAM)
+    pub = node.create_publisher(TaskState, "/task_state", QOS_SAMPLES)
     summaries, progress = [], []
     node.create_subscription(EpisodeSummary, "/episodes", summaries.append, QOS_EVENTS)
     node.create_subscription(LearnerProgress, "/learner/progress", progress.append, QOS_EVENTS)

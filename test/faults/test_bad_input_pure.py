@@ -387,3 +387,17 @@ def test_learner_checkpoint_truncated_or_garbage_is_a_clear_error(tmp_path_facto
         assert "bad.npz" in str(exc)
     else:  # only if the garbage happened to leave a whole file
         assert back.iteration == sess.iteration
+
+
+def test_driver_status_age_counts_the_monitors_stamp():
+    from dexrl_ros.nodes.hand_driver import status_age
+
+    wall = 1_797_000_000.0
+    assert status_age(10.0, 10.1, wall - 0.1, wall) == pytest.approx(0.1)
+    # received just now, but published 1 s ago (queued while the driver was stalled): 1 s old
+    assert status_age(10.0, 10.0, wall - 1.0, wall) == pytest.approx(1.0)
+    # sim-time stamps (lockstep /clock) and zero stamps: receive time only
+    assert status_age(10.0, 10.2, 3.5, wall) == pytest.approx(0.2)
+    assert status_age(10.0, 10.2, 0.0, wall) == pytest.approx(0.2)
+    # a stamp from the future (clock skew) does not make it fresher than its receive time
+    assert status_age(10.0, 10.3, wall + 5.0, wall) == pytest.approx(0.3)
