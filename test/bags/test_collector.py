@@ -170,3 +170,56 @@ def test_collector_killed_mid_episode(rclpy_context, ros_env, tmp_path):
     t = transitions_from_bag(run, report=report)
     assert len(t) == 19 and t.terminal[-1] and [e.episode_id for e in t.episodes] == [0]
     assert any(".episode_000001.partial" in w for w in report.warnings)
+
+
+def test_restarted_collector_records_what_it_missed(rclpy_context, ros_env, tmp_path):
+    """kill -9 of the collector with episode 1 open; episode 1 goes on and episode 2 runs while
+    no collector is up. The restarted collector gets them from the publisher's TRANSIENT_LOCAL
+    history and records both whole, without writing episode 0 (already on disk) again."""
+    node = Node("collector_restart_test", context=rclpy_context)
+    pub = node.create_publisher(TaskState, "/task_state", QOS_SAMPLES)
+    summaries = []
+    node.create_subscription(EpisodeSummary, "/episodes", summaries.append, QOS_EVENTS)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    cmd = [str(ROOT / ".venv/bin/sample_collector"), "--ros-args", "-p", f"output_dir:={tmp_path}",
+           "-p", "run_name:=run"]
+
+    def states(eid, n, end, t0):
+        return [d for topic, _, d in synth.episode_messages(eid, n, end, t0_ns=t0) if topic == "/task_state"]
+
+    ep0, ep1, ep2 = states(0, 20, "terminal", 10**18), states(1, 30, "truncated", 2 * 10**18), \
+        states(2, 15, "terminal", 3 * 10**18)
+    proc = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 30, proc)
+        for d in ep0 + ep1[:10]:
+            pub.publish(d)
+        assert _spin_until(executor, lambda: len(summaries) >= 1, 20, proc)
+        run = tmp_path / "run"
+        assert _spin_until(executor, lambda: (run / ".episode_000001.partial").exists(), 10, proc)
+        _spin_until(executor, lambda: False, 0.3)
+    finally:
+        proc.kill()
+        proc.communicate(timeout=20)
+    for d in ep1[10:] + ep2:  # nobody records these live
+        pub.publish(d)
+    _spin_until(executor, lambda: False, 0.3)
+    n0 = len(summaries)
+    proc = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert _spin_until(executor, lambda: {s.episode_id for s in summaries[n0:]} >= {1, 2}, 30, proc)
+    finally:
+        proc.terminate()
+        out = proc.communicate(timeout=20)[0]
+        executor.shutdown()
+        node.destroy_node()
+    got = {s.episode_id: s.steps for s in summaries[n0:] if s.steps > 0}
+    assert got == {1: 30, 2: 15}, out
+    assert sorted(p.name for p in run.iterdir()) == ["episode_000000", "episode_000001", "episode_000002"]
+    with Bag(run / "episode_000000") as bag:
+        assert bag.topics["/task_state"].count == 20, "episode 0 was not written again"
+    from dexrl_ros.bags.transitions import transitions_from_bag
+
+    t = transitions_from_bag(run / "episode_000001")
+    assert len(t) == 29 and t.steps[0] == 0
