@@ -60,8 +60,14 @@ class BagWriter:
         if self.final_path.exists():
             raise FileExistsError(f"{self.final_path} exists already; not overwriting a finished bag")
         self.tmp_root = self.final_path.parent / f"{PARTIAL_PREFIX}{self.final_path.name}{PARTIAL_SUFFIX}"
-        if self.tmp_root.exists():  # left by a crash of an earlier run with the same name
-            shutil.rmtree(self.tmp_root)
+        if self.tmp_root.exists():
+            # left by a crash of an earlier collector: keep it (it may hold the head of an episode
+            # the new bag does not have), renamed so that it stays a hidden .partial folder
+            k = 1
+            while (kept := self.tmp_root.with_name(f"{PARTIAL_PREFIX}{self.final_path.name}.crashed{k}"
+                                                    f"{PARTIAL_SUFFIX}")).exists():
+                k += 1
+            os.replace(self.tmp_root, kept)
         self.tmp_root.mkdir(parents=True)
         self.tmp_path = self.tmp_root / self.final_path.name
         self._writer = Writer(self.tmp_path, version=9, storage_plugin=StoragePlugin.MCAP)

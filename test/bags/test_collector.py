@@ -216,7 +216,8 @@ def test_restarted_collector_records_what_it_missed(rclpy_context, ros_env, tmp_
         node.destroy_node()
     got = {s.episode_id: s.steps for s in summaries[n0:] if s.steps > 0}
     assert got == {1: 30, 2: 15}, out
-    assert sorted(p.name for p in run.iterdir()) == ["episode_000000", "episode_000001", "episode_000002"]
+    assert sorted(p.name for p in run.iterdir()) == [".episode_000001.crashed1.partial", "episode_000000",
+                                                     "episode_000001", "episode_000002"]
     with Bag(run / "episode_000000") as bag:
         assert bag.topics["/task_state"].count == 20, "episode 0 was not written again"
     from dexrl_ros.bags.transitions import transitions_from_bag

@@ -51,5 +51,8 @@ def test_restarted_recorder_records_the_history_it_missed_once(tmp_path):
         (2, 10, "episode_000002"), (3, 7, "episode_000003")]
     n_task_states_ep1 = sum(1 for topic, _, _ in ep1 if topic == "/task_state")
     assert second.stats["already_on_disk"] == n_task_states_ep1
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["episode_000001", "episode_000002", "episode_000003"]
     assert len(transitions_from_bag(done[0].bag_path)) == 9
+    # the crashed recorder's unfinished bag of episode 2 is kept aside, never deleted
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".episode_000002.crashed1.partial", "episode_000001",
+                                                          "episode_000002", "episode_000003"]
+    assert any((tmp_path / ".episode_000002.crashed1.partial").rglob("*.mcap"))
