@@ -29,10 +29,9 @@ def bag_info(path, task_state_topic="task_state", safety_topic="safety/status", 
                 report.warn(bag.path, f"no {task_state_topic} topic: episodes and returns unknown")
             wanted = [t for t in (ts_topic, sf_topic) if t]
             task_states, was_stopped = [], False
-            first_t = last_t = None
+            first_t = None
             for rec in bag.records(wanted):
                 first_t = rec.t_ns if first_t is None else first_t
-                last_t = rec.t_ns
                 if rec.topic == ts_topic:
                     task_states.append(rec.msg)
                 elif rec.topic == sf_topic:

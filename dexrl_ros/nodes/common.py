@@ -227,7 +227,7 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
     """Init rclpy with ``args`` (default sys.argv), build the node, spin until Ctrl-C/SIGTERM or
     until the node calls ``request_shutdown()``, shut down cleanly. Returns the exit code."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     argv = sys.argv if args is None else args

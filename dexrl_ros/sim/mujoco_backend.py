@@ -220,7 +220,7 @@ class MujocoBackend(HandBackend):
             self.ctrl.solve(ti, tt, iters=30)
             self._teleport()
         mujoco.mj_forward(m, d)
-        qa, da = self._obj_qadr, self._obj_dadr
+        qa = self._obj_qadr
         pose = d.qpos[qa : qa + 7].copy()
         k_est = 25.0 / 0.001  # avg pressure counts per m of squeeze (rough, corrected below)
         squeeze = p0 / k_est

@@ -77,7 +77,6 @@ def run_episode(backend="kinematic", seed=0, policy="random", config=None, steps
         add(info, np.zeros(2), np.nan)
         reason = "truncated"
         n = env.episode_steps if steps is None else steps
-        b = env.cfg["task"]["action_bound"]
         for _ in range(n):
             a = _policy_action(policy, info, cfg=env.cfg, rng=rng)
             _, r, term, trunc, info = env.step(a)
