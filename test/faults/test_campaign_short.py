@@ -1,11 +1,7 @@
 """The short form of the crash campaign (issue 7): 5 kills, one of each node (shuffled), on the
-MuJoCo backend in lockstep. The full one is `dexrl faults run --full` (`make faults`).
-
-Not part of `make test` for now (marker ``campaign``, deselected in setup.cfg; run it with
-`make faults-short`): a restarted policy executor can still reuse episode ids when the
-collector's announcement history reaches it late, which breaks the campaign's "episode ids
-reused" promise in about one run in three. That is an open bug of the graph, not of this test;
-a CI run must not depend on its luck."""
+MuJoCo backend in lockstep, in `make test` and so in CI (alone: `make faults-short`). The full
+one is `dexrl faults run --full` (`make faults`). Every promise of the campaign must hold; a
+broken one fails the test with the campaign's table and the reasons."""
 
 import io
 
@@ -27,5 +23,10 @@ def test_short_crash_campaign(tmp_path):
     assert code == 0, "\n".join(text.splitlines()[-40:])
     assert "faults PASS" in last
     assert all(c.tally.kills[n] == 1 for n in NODES)
-    assert c.tally.resumes + (c.tally.kills["learner"] - c.tally.resumes) == 1
-    assert c.tally.episodes_finished > 0 and c.tally.injections >= 0
+    t = c.tally
+    # the checks ran on something: the first cycle always injects an over-pressure pulse, and each
+    # kind of kill was checked once
+    assert t.injections >= 1 and t.overpressure_frames >= 1
+    assert t.monitor_restarts_checked == 1 and len(t.monitor_stop_ms) == 1
+    assert t.policy_kept == 1
+    assert t.episodes_finished > 0 and t.ids_reused == 0
