@@ -64,13 +64,15 @@ def test_learner_resumes_from_checkpoint_and_executor_keeps_policy(procs, probe,
     done = max(m.iteration for _, m in progress)
     # the executor goes on with the last good policy it received (the learner may have died with
     # its newest policy still in flight, so that is iteration done or done - 1)
-    probe.spin_for(1.0)
-    n = len(states)
-    probe.spin_for(2.0)
-    assert len(states) > n + 50, "the executor keeps running without the learner"
-    in_force = {m.policy_id for _, m in states[n:]}
-    assert len(in_force) == 1, in_force
-    assert next(iter(in_force)).rsplit("/it", 1)[1] in (str(done), str(done - 1))
+    # The probe may lag behind the lockstep graph (task states are keep-last: nothing slows the
+    # executor down for a slow reader), so judge by the order of the samples, not by receive time:
+    # after the kill the iterations never go back, and the executor settles on the last one.
+    n_kill = len(states)
+    probe.spin_for(3.0)
+    after = [int(m.policy_id.rsplit("/it", 1)[1]) for _, m in states[n_kill:]]
+    assert len(after) > 100, "the executor keeps running without the learner"
+    assert after == sorted(after), "never back to an older policy"
+    assert set(after[-50:]) == {after[-1]} and after[-1] in (done, done - 1), after[-60:]
     restarted = NodeProcess("learner", ros_env, tmp_path, "learner.yaml", params)
     procs.append(restarted)
     probe.wait_for(lambda: f"resumed from {tmp_path / 'ck.npz'}: iteration {done}," in restarted.output(), 60,
