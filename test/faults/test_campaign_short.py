@@ -17,6 +17,7 @@ def test_short_crash_campaign(tmp_path):
     c = Campaign(Settings(kills=5, seed=7, workdir=tmp_path / "faults"), out=out)
     code = c.run()
     text = out.getvalue()
+    (tmp_path / "faults" / "report.txt").write_text(text)  # next to the node logs, for a failed CI run
     print(text)
     last = text.strip().splitlines()[-1]
     assert last.startswith("faults "), last
