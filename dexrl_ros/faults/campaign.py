@@ -21,7 +21,8 @@ policy          while the learner is dead the executor keeps running on the last
                 learner published
 ids             no episode id is started twice (a restarted executor continues after the ids in
                 its ``episode_id_file``)
-recovery        after every restart task samples flow again (the graph is not left stalled)
+recovery        after every restart task samples flow again (the graph is not left stalled), and
+                after an executor or collector restart an episode is recorded again
 
 Over-pressure is also injected at random moments (the driver's ``fault_pdc_offset`` hook), so
 that the first promise is exercised in every run, not only when the random policy squeezes.
@@ -47,8 +48,17 @@ import numpy as np
 from dexrl_ros.faults.domain import DomainLease, dds_env
 
 PKG_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _iteration_of(policy_id):
+    """'run/it7' -> 7 (-1 for an id without an iteration)."""
+    head, sep, tail = str(policy_id).rpartition("/it")
+    return int(tail) if sep and tail.isdigit() else -1
+
+
 #: a node's log line: "[INFO] [<wall time s>] [<node>]: <text>"
 _LOG_LINE = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[[^\]]+\]: (.*)$")
+
 BIN = Path(sys.executable).parent
 NODES = ("hand_driver", "safety_monitor", "policy_executor", "sample_collector", "learner")
 READY = {
@@ -370,6 +380,10 @@ class Campaign:
                 raise RuntimeError(f"{name} did not come up:\n{p.output()[-2000:]}")
         if not self.obs.wait(lambda: len(self.obs.states) > 50, 90):
             raise RuntimeError("no task samples from the graph within 90 s; logs in " + str(self.logs))
+        # up = recording: the collector has matched the executor and finished an episode (a kill of
+        # the executor before that takes its task-state history with it, nothing could record it)
+        if not self.obs.wait(lambda: any(e[2] > 0 for e in self.obs.episodes), 90):
+            raise RuntimeError("the collector announced no episode within 90 s; logs in " + str(self.logs))
 
     def _wait_ready(self, p, timeout):
         return self.obs.wait(lambda: READY[p.name] in p.output() or not p.alive(), timeout) and p.alive()
@@ -448,6 +462,13 @@ class Campaign:
         if not self.obs.wait(lambda: len(self.obs.states) > n_states + 20, s.recover_timeout):
             self.tally.unrecovered += 1
             self.tally.fail(f"kill {i}: no task samples within {s.recover_timeout:.0f} s after restarting {victim}")
+        elif victim in ("policy_executor", "sample_collector"):
+            # recovered = recording again: the collector has finished an episode begun after the restart
+            k = len(self.obs.episodes)
+            if not self.obs.wait(lambda: any(e[2] > 0 for e in self.obs.episodes[k:]), s.recover_timeout):
+                self.tally.unrecovered += 1
+                self.tally.fail(f"kill {i}: no episode recorded within {s.recover_timeout:.0f} s after restarting "
+                                f"{victim}")
         if victim == "safety_monitor":
             detail += self._monitor_restarted(i, p, t_restart_wall)
         detail = f"(up {t_ready - t_restart:.1f} s, samples after {time.monotonic() - t_ready:.1f} s) " + detail
@@ -526,8 +547,6 @@ class Campaign:
     def _learner_dead(self, i, t_kill, down, pre):
         self.obs.spin(0.3)  # policies published before the kill may still be on the wire
         self._ckpt_seen_iteration = self._ckpt_iteration()
-        last = self.obs.policies[-1][1] if self.obs.policies else None
-        published = {x[1] for x in self.obs.policies}
         n0 = len(self.obs.states)
         self.obs.spin(max(0.0, down - 0.3))
 
@@ -538,6 +557,15 @@ class Campaign:
         # can pause the executor for a moment, which says nothing about its policy
         self.obs.wait(lambda: len(during_now()) >= 30, max(0.0, t_kill + 10.0 - time.monotonic()))
         during = during_now()
+        # what the dead learner had published: everything received by now (a policy sent just before
+        # the kill can reach this observer later than the executor)
+        published = {x[1] for x in self.obs.policies}
+        ckpt = self._ckpt_seen_iteration
+        if isinstance(ckpt, int) and published:
+            # the learner writes its checkpoint before it publishes: the checkpoint's iteration was
+            # published, even when this observer never received it (its sender died mid-delivery)
+            published.add(f"{next(iter(published)).rsplit('/it', 1)[0]}/it{ckpt}")
+        last = max(published, key=_iteration_of) if published else None
         ids = {st[3] for st in during}
         # every sample under a policy the learner had published, the newest ones under its last
         if last is not None and during and ids <= published and during[-1][3] == last:
@@ -766,8 +794,9 @@ class Campaign:
         crashed = None
         try:
             self.start_graph()
-            # episodes begun before every node was up and matched are not the campaign's business
-            # (the executor does not wait for a recorder): treat the start like a collector-down window
+            # episodes begun before the collector had matched the executor at the start are recorded
+            # from the task-state history, unless the executor dies first; the first kill comes only
+            # after the first announcement (start_graph), so this window is a formality
             self.collector_down.append((0.0, time.monotonic() + 0.5))
             self.say(f"graph up in {time.monotonic() - t0:.1f} s")
             victims = self._victims()
