@@ -17,14 +17,15 @@ Timing modes
 
 Safety (defence in depth)
     While the monitor reports a stop, or its status is older than ``monitor_timeout`` (a dead
-    monitor: see :func:`status_age`), or the driver's own hard limits trip (``hard_pdc_limit``, the workspace box widened
-    by ``hard_workspace_margin``), no command is applied: each period moves the hand towards the
-    open, safe posture instead. The driver's own stop is cleared by the next episode reset.
+    monitor: see :func:`status_age`), or the driver's own hard limits trip (``hard_pdc_limit``,
+    the workspace box widened by ``hard_workspace_margin``), no command is applied: each period
+    moves the hand towards the open, safe posture instead. The driver's own stop is cleared by
+    the next episode reset.
 
 ``command_log`` (a path) makes the driver append one JSON line per control period: the frame the
 decision was taken on (seq, max pdc), whether a command was applied, and why not, with the sim
-time and the wall-clock time of the decision. The fault
-campaign checks it against the tactile log.
+time and the wall-clock time of the decision. The fault campaign checks it against the tactile
+log.
 """
 
 import json
