@@ -67,6 +67,9 @@ stabilisation:
     regularisation: search
     lambda_log10_bounds: [-6.0, 4.0]
     test_fraction: 0.5
+    lambda_heldout: newest         # eq 2.16's test set: the newest batch's held-out half (our choice;
+                                   # "all" batches let the search pick lambda 25..560 and stall
+                                   # learning in some runs, docs/results.md)
     max_iterations: 15             # cap (our choice; the thesis converges after ≈10)
     sigma_trace_tol: 1.0e-4        # "tr(Σ) ≈ 0": 0.5% of tr(Σ0) = 0.02 (our choice; reached after ≈10
                                    # iterations on the kinematic hand, in-process measurement)

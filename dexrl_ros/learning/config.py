@@ -78,6 +78,7 @@ LEARNER_SCHEMA = {
     "lambda_log10_bounds": (_list(_num(float), 2), [-8.0, 4.0]),
     "lambda_grid": (_num(int, 2), 9),
     "test_fraction": (_num(float, 0.0, 1.0, lo_open=True, hi_open=True), 0.5),
+    "lambda_heldout": (_choice("all", "newest"), "all"),
     "initial_std": (_optional(_list(POS)), None),
     "max_iterations": (POSINT, 30),
     "sigma_trace_tol": (NONNEG, 1e-6),

@@ -9,7 +9,11 @@
     d = pi.state_dict(); pi2 = PolicyIteration.from_state_dict(d)   # exact resume
 
 Data use: LSTD uses *all* samples so far through the incremental sums A_hat, b_hat (eq 3.2;
-memory O(D^2)). AC-REPS uses the samples added since the last iterate() -- the batch drawn from
+memory O(D^2)). The eq 2.16 lambda search holds out a random ``test_fraction`` of the samples: of
+all batches (``lambda_heldout: all``), or of the newest batch only (``newest``: after each
+iteration the held-out sums join the training sums). Held out on all batches, the search chose
+lambda of 25..560 for several iterations in a row in some chapter-4 runs, and learning stalled;
+held out on the newest batch, 16 of 16 in-process seeds converged (docs/results.md). AC-REPS uses the samples added since the last iterate() -- the batch drawn from
 the current policy, i.e. the sampling distribution q of eq 2.19 -- bounded to the most recent
 ``reps_max_samples`` rows. Reusing older batches would make q a mixture of old policies and keep
 the weighted covariance (eq 2.21) from shrinking, so tr(Sigma) could not serve as the termination
@@ -142,6 +146,9 @@ class PolicyIteration:
         t0 = time.perf_counter()
         theta, lam = self.accumulator.solve(cfg["regularisation"], cfg["lambda_fixed"],
                                             cfg["lambda_log10_bounds"], cfg["lambda_grid"])
+        if cfg["lambda_heldout"] == "newest":
+            # the next search is held out on the next batch only (drawn from the new policy)
+            self.accumulator.fold_test_into_train()
         self.theta_q = theta
         it = self.iteration + 1
         b = self._batch

@@ -202,6 +202,16 @@ class LSTDAccumulator:
                 self.b_test += b
                 self.n_test += int(mask.sum())
 
+    def fold_test_into_train(self):
+        """Move the held-out sums into the training sums (A and b are unchanged), so that the next
+        lambda search is held out on the samples added after this call only."""
+        self.A_train += self.A_test
+        self.b_train += self.b_test
+        self.n_train += self.n_test
+        self.A_test[:] = 0.0
+        self.b_test[:] = 0.0
+        self.n_test = 0
+
     def solve(self, regularisation="fixed", lam=1e-6, log10_bounds=(-8.0, 4.0), n_grid=9):
         """theta with either a fixed lambda or the eq 2.16 search. Returns (theta, lambda).
 

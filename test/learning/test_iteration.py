@@ -25,10 +25,11 @@ def drop_time(reports):
     return [{k: nan_free(v) for k, v in r.items() if k != "time_s"} for r in reports]
 
 
-@pytest.mark.parametrize("improvement,regularisation", [("acreps", "fixed"), ("acreps", "search"),
-                                                        ("epsilon_greedy", "fixed")])
-def test_state_dict_round_trip_resumes_exactly(tmp_path, improvement, regularisation):
-    cfg = toy_cfg(improvement=improvement, regularisation=regularisation, seed=3)
+@pytest.mark.parametrize("improvement,regularisation,heldout", [("acreps", "fixed", "all"), ("acreps", "search", "all"),
+                                                                ("acreps", "search", "newest"),
+                                                                ("epsilon_greedy", "fixed", "all")])
+def test_state_dict_round_trip_resumes_exactly(tmp_path, improvement, regularisation, heldout):
+    cfg = toy_cfg(improvement=improvement, regularisation=regularisation, lambda_heldout=heldout, seed=3)
     batches = toy_batches(0, 5)
     pi = PolicyIteration(cfg)
     for b in batches[:2]:
@@ -160,3 +161,25 @@ def test_no_ros_import_in_the_learning_core():
         for path in (root / sub).glob("*.py"):
             text = path.read_text()
             assert not re.search(r"^\s*(import|from)\s+(rclpy|rosidl|std_msgs|dexrl_msgs)", text, re.M), path
+
+
+def test_lambda_heldout_newest_searches_on_the_newest_batch_only():
+    """'newest': after an iteration the held-out sums join the training sums, so A, b (and theta
+    for a given lambda) are those of 'all', and the next search sees only the new batch's
+    held-out rows."""
+    batches = toy_batches(4, 3)
+    runs = {}
+    for heldout in ("all", "newest"):
+        pi = PolicyIteration(toy_cfg(regularisation="search", lambda_heldout=heldout, seed=5))
+        n_test = []
+        for b in batches:
+            pi.add_samples(**b)
+            n_test.append(pi.accumulator.n_test)
+            pi.iterate()
+        runs[heldout] = (pi, n_test)
+    (pa, ta), (pn, tn) = runs["all"], runs["newest"]
+    np.testing.assert_allclose(pn.accumulator.A, pa.accumulator.A, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(pn.accumulator.b, pa.accumulator.b, rtol=1e-12, atol=1e-12)
+    assert ta == sorted(ta) and ta[-1] > ta[0], "'all' keeps every batch's held-out rows"
+    assert tn[0] == ta[0] and tn[1] == ta[1] - ta[0] and tn[2] == ta[2] - ta[1], "'newest': one batch's rows"
+    assert pn.accumulator.n_test == 0 and pn.accumulator.n_samples == pa.accumulator.n_samples
