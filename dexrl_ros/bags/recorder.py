@@ -99,21 +99,22 @@ class EpisodeRecorder:
         self.latched = {}
         self.episode = None
         self.finished_ids = set()
-        self.on_disk_at_start = self._finished_on_disk()
+        self.on_disk_at_start = self.finished_on_disk()
         self.stats = collections.Counter()
         self.write_ns = 0  # time spent in writer.write, for the µs/message figure
         self.episode_io_ns = 0  # time spent opening and finishing episode bags
 
-    def _finished_on_disk(self) -> set:
-        """Ids of the finished episode bags in run_dir (``episode_<id>`` and ``episode_<id>_r<k>``)."""
-        ids = set()
-        for d in self.run_dir.glob("episode_*"):
+    def finished_on_disk(self) -> dict:
+        """{episode id: bag folder} of the finished bags in run_dir (``episode_<id>`` and
+        ``episode_<id>_r<k>``; of several bags of one id, the last by name)."""
+        found = {}
+        for d in sorted(self.run_dir.glob("episode_*")):
             if d.is_dir():
                 try:
-                    ids.add(int(d.name.split("_")[1]))
+                    found[int(d.name.split("_")[1])] = d
                 except (IndexError, ValueError):
                     continue
-        return ids
+        return found
 
     # -- input ---------------------------------------------------------------------------------
     def on_message(self, topic, data, t_ns=None):

@@ -128,19 +128,12 @@ class Collector(Node):
         """After a restart into an existing run folder, announce its newest finished episode again:
         a restarted executor continues its episode ids after it (reused ids would be refused, the
         collector never overwrites a finished bag). A learner skips an episode it has used."""
-        from pathlib import Path
-
         from dexrl_ros.bags.recorder import EpisodeSummary as Summary
 
-        ids = []
-        for d in Path(self.run_dir).glob("episode_*"):
-            try:
-                ids.append((int(d.name.split("_", 1)[1]), d))
-            except ValueError:
-                continue
-        if ids:
-            eid, d = max(ids)
-            self._announce(Summary(eid, 0, 0.0, 6, "on disk before this collector started", "", str(d)))
+        on_disk = self.recorder.on_disk_at_start
+        if on_disk:
+            eid = max(on_disk)
+            self._announce(Summary(eid, 0, 0.0, 6, "on disk before this collector started", "", str(on_disk[eid])))
 
     def _announce(self, s):
         m = self._Summary()

@@ -45,7 +45,7 @@ def test_restarted_recorder_records_the_history_it_missed_once(tmp_path):
     ep3 = synth.episode_messages(3, 7, "terminal", t0_ns=1_900_000_000_000_000_000)
     assert [s.episode_id for s in _feed(first, ep1 + ep2[:9])] == [1]  # killed with episode 2 open
     second = EpisodeRecorder(tmp_path, synth.TOPICS, "/task_state")
-    assert second.on_disk_at_start == {1}
+    assert second.on_disk_at_start == {1: tmp_path / "episode_000001"}
     done = _feed(second, ep1 + ep2 + ep3)  # the history, oldest first
     assert [(s.episode_id, s.steps, Path(s.bag_path).name) for s in done] == [
         (2, 10, "episode_000002"), (3, 7, "episode_000003")]
