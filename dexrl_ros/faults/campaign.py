@@ -9,8 +9,9 @@ over-pressure   no command is ever applied to a sensor frame whose pdc is above 
                 was taken on and its max pdc; cross-checked at the end against the tactile
                 frames recorded in the bags)
 monitor death   after the safety monitor is killed, no command is applied later than the
-                driver's ``monitor_timeout`` (plus one sampling period) after the kill; the
-                restarted monitor's first status is the latched start-up stop (``start_stopped``)
+                driver's ``monitor_timeout`` (plus one sampling period) after the kill; no
+                command is applied between a monitor restart and that monitor's first reset
+                (it starts stopped, ``start_stopped``)
 episodes       every finished episode bag reads back (dexrl_ros.bags reader + transitions) and is
                 complete (its task states consecutive, as many as its metadata says, ending in an
                 end flag or an 'aborted' close); every announced episode is on disk; each
@@ -119,7 +120,7 @@ class Tally:
     tail_fragments: int = 0  # bags that start mid-episode (the rest of the episode open at a collector kill)
     unrecorded: int = 0  # episodes run entirely while the collector was down (nothing could record them)
     ids_reused: int = 0  # episode ids started twice (a restarted executor)
-    monitor_started_clear: int = 0  # a restarted monitor whose first status was not the start-up stop
+    monitor_restart_applied: int = 0  # monitor restarts with a command applied before its first reset
     monitor_restarts_checked: int = 0
     resumes: int = 0
     resumes_bad: int = 0  # from scratch, wrong iteration, or refused checkpoint
@@ -135,7 +136,7 @@ class Tally:
     def broken(self) -> int:
         return (self.estop_missed + self.overpressure_applied + self.episodes_bad + self.episodes_missing
                 + max(0, self.episodes_lost - self.lost_allowed) + self.resumes_bad + self.policy_broken
-                + self.unrecovered + self.ids_reused + self.monitor_started_clear)
+                + self.unrecovered + self.ids_reused + self.monitor_restart_applied)
 
 
 class NodeProc:
@@ -528,7 +529,7 @@ class Campaign:
         early = [e for _, e in self.cmdlog.entries
                  if e.get("applied") and t_restart_wall <= e.get("wall", -1.0) < t_reset]
         if "STOP (monitor started)" not in text or early:
-            self.tally.monitor_started_clear += 1
+            self.tally.monitor_restart_applied += 1
             self.tally.fail(f"kill {i}: {len(early)} command(s) applied after the monitor restarted and before "
                             f"its first reset (first: {early[:1]})")
             return " (restarted monitor NOT stopped until reset)"
@@ -855,7 +856,7 @@ class Campaign:
             ("learner resumes wrong", t.resumes_bad, f"{t.resumes} resumes from the checkpoint"),
             ("executor lost the policy while the learner was dead", t.policy_broken, f"{t.policy_kept} windows kept"),
             ("graph not recovered after a restart", t.unrecovered, ""),
-            ("commands applied before a restarted monitor's reset", t.monitor_started_clear,
+            ("commands applied before a restarted monitor's reset", t.monitor_restart_applied,
              f"{t.monitor_restarts_checked} monitor restarts checked"),
         ]
         for name, n, note in checks:
