@@ -133,6 +133,17 @@ def test_collector_writes_episode_bags(rclpy_context, ros_env, tmp_path):
     assert "us/message" in out
 
 
+def _kill_with_episode_1_open(executor, summaries, run, proc):
+    """Wait until episode 0 is announced and episode 1's bag is being written, then kill -9."""
+    try:
+        assert _spin_until(executor, lambda: len(summaries) >= 1, 20, proc)
+        assert _spin_until(executor, lambda: (run / ".episode_000001.partial").exists(), 10, proc)
+        _spin_until(executor, lambda: False, 0.3)
+    finally:
+        proc.kill()
+        proc.communicate(timeout=20)
+
+
 def test_collector_killed_mid_episode(rclpy_context, ros_env, tmp_path):
     """SIGKILL while an episode is open: the finished episode is complete and readable, the
     open one is left as a .partial folder that readers ignore (with a warning)."""
@@ -148,6 +159,7 @@ def test_collector_killed_mid_episode(rclpy_context, ros_env, tmp_path):
     proc = subprocess.Popen([str(ROOT / ".venv/bin/sample_collector"), "--ros-args", "-p", f"output_dir:={tmp_path}",
                              "-p", "run_name:=run"], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
+    run = tmp_path / "run"
     try:
         assert _spin_until(executor, lambda: pub.get_subscription_count() > 0 and tact.get_subscription_count() > 0,
                            30, proc)
@@ -156,13 +168,8 @@ def test_collector_killed_mid_episode(rclpy_context, ros_env, tmp_path):
         for topic, _, data in msgs[: len(msgs) - 60]:
             if topic in ("/task_state", "/tactile"):
                 (pub if topic == "/task_state" else tact).publish(data)
-        assert _spin_until(executor, lambda: len(summaries) >= 1, 20, proc)
-        run = tmp_path / "run"
-        assert _spin_until(executor, lambda: (run / ".episode_000001.partial").exists(), 10, proc)
-        _spin_until(executor, lambda: False, 0.3)
     finally:
-        proc.kill()
-        proc.communicate(timeout=20)
+        _kill_with_episode_1_open(executor, summaries, run, proc)
         executor.shutdown()
         node.destroy_node()
     assert sorted(p.name for p in run.iterdir()) == [".episode_000001.partial", "episode_000000"]
@@ -191,17 +198,13 @@ def test_restarted_collector_records_what_it_missed(rclpy_context, ros_env, tmp_
     ep0, ep1, ep2 = states(0, 20, "terminal", 10**18), states(1, 30, "truncated", 2 * 10**18), \
         states(2, 15, "terminal", 3 * 10**18)
     proc = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run = tmp_path / "run"
     try:
         assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 30, proc)
         for d in ep0 + ep1[:10]:
             pub.publish(d)
-        assert _spin_until(executor, lambda: len(summaries) >= 1, 20, proc)
-        run = tmp_path / "run"
-        assert _spin_until(executor, lambda: (run / ".episode_000001.partial").exists(), 10, proc)
-        _spin_until(executor, lambda: False, 0.3)
     finally:
-        proc.kill()
-        proc.communicate(timeout=20)
+        _kill_with_episode_1_open(executor, summaries, run, proc)
     for d in ep1[10:] + ep2:  # nobody records these live
         pub.publish(d)
     _spin_until(executor, lambda: False, 0.3)
