@@ -15,3 +15,8 @@
     samples_per_policy: 2000     # = the learner's samples_per_iteration: collect, then wait for the new policy
     policy_wait_timeout: 60.0    # [s] then go on with the current policy
     episode_id_file: bags/policy_executor_episode_id.json  # last id started: a restart never repeats an id
+    frame_timeout: 2.0           # [s] a running episode without a usable frame this long is ended and reset
+    publisher_check: enforce     # enforce | detect: while a foreign publisher is on policy, no new policy is taken
+    sensor_publishers: [hand_driver]      # expected publisher of tactile and fingertips (others are logged)
+    status_publishers: [safety_monitor]   # expected publisher of safety/status
+    policy_publishers: [learner]          # expected publisher of policy (absolute, e.g. /learner, across namespaces)

@@ -21,20 +21,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dexrl_ros import frames, reasons
 from dexrl_ros.sim import task
 
-# TaskState.REASON_* (0..3 equal dexrl_ros.sim.task codes)
-REASON_NONE, REASON_OVER_PRESSURE, REASON_WORKSPACE_EXIT, REASON_CONTACT_LOST = 0, 1, 2, 3
-REASON_TIMEOUT, REASON_SAFETY_STOP, REASON_ABORTED = 4, 5, 6
-REASON_TEXT = {
-    REASON_NONE: "",
-    REASON_OVER_PRESSURE: "over-pressure (emergency)",
-    REASON_WORKSPACE_EXIT: "workspace exit",
-    REASON_CONTACT_LOST: "contact lost",
-    REASON_TIMEOUT: "episode length reached",
-    REASON_SAFETY_STOP: "safety stop",
-    REASON_ABORTED: "aborted",
-}
+# TaskState.REASON_* (0..3 equal dexrl_ros.sim.task codes): the one table is dexrl_ros.reasons
+REASON_NONE, REASON_OVER_PRESSURE = reasons.TASK_NONE, reasons.TASK_OVER_PRESSURE
+REASON_WORKSPACE_EXIT, REASON_CONTACT_LOST = reasons.TASK_WORKSPACE_EXIT, reasons.TASK_CONTACT_LOST
+REASON_TIMEOUT, REASON_SAFETY_STOP, REASON_ABORTED = reasons.TASK_TIMEOUT, reasons.TASK_SAFETY_STOP, reasons.TASK_ABORTED
+REASON_BAD_FRAME = reasons.TASK_BAD_FRAME
+REASON_TEXT = reasons.TASK_TEXT
 
 
 @dataclass
@@ -73,6 +68,17 @@ class StepResult:
     samples: list = field(default_factory=list)  # Samples to publish, in order
     action: np.ndarray | None = None  # command to send for this frame (None: send nothing)
     episode_over: bool = False  # the caller should reset the hand now
+    error: str = ""  # the frame was unusable (dexrl_ros.frames): why
+
+
+def observation(tactile_msg, tips_msg, safety_stopped=False, safety_text="") -> Observation:
+    """The executor's Observation of one frame's messages (rclpy or rosbags messages alike),
+    through the one converter :mod:`dexrl_ros.frames`; raises frames.FrameError."""
+    tac = frames.tactile(tactile_msg)
+    tip = frames.tips(tips_msg)
+    if tac.seq != tip.seq:
+        raise frames.FrameError(reasons.BAD_COUNTER, "frame.seq", f"tactile seq {tac.seq} but fingertips seq {tip.seq}")
+    return Observation(tac.seq, tac.pdc, tip.positions, tip.dx, bool(safety_stopped), str(safety_text or ""))
 
 
 class EpisodeRunner:
@@ -122,6 +128,18 @@ class EpisodeRunner:
         return Sample(self.episode_id, step, seq, raw, state, self.dx_desired, action, float(reward),
                       policy_id=policy_id, **kw)
 
+    def on_messages(self, tactile_msg, tips_msg, safety_stopped=False, safety_text="") -> StepResult:
+        """One frame as its messages: converted and checked (:func:`observation`); a frame that
+        fails ends the running episode (REASON_BAD_FRAME) instead of being stepped on. The
+        executor node and the raw-topic rebuild of bags both call this."""
+        try:
+            obs = observation(tactile_msg, tips_msg, safety_stopped, safety_text)
+        except frames.FrameError as exc:
+            out = StepResult(episode_over=self.active, error=exc.text)
+            out.samples = self.abort(f"{REASON_TEXT[REASON_BAD_FRAME]}: {exc.text}", REASON_BAD_FRAME)
+            return out
+        return self.on_frame(obs)
+
     def on_frame(self, obs: Observation) -> StepResult:
         """Process one new sensor frame of the running episode."""
         out = StepResult()
@@ -168,8 +186,9 @@ class EpisodeRunner:
         out.action = action
         return out
 
-    def abort(self, text="aborted") -> list:
-        """End the running episode without a proper end (e.g. the hand stopped answering)."""
+    def abort(self, text="aborted", reason=REASON_ABORTED) -> list:
+        """End the running episode without a proper end (e.g. the hand stopped answering, or a
+        bad frame: ``reason`` REASON_BAD_FRAME)."""
         if not self.active:
             return []
         self.active = False
@@ -178,4 +197,4 @@ class EpisodeRunner:
         pstep, pseq, praw, pstate, paction, pid = self._prev
         self._prev = None
         return [self._sample(pstep, pseq, praw, pstate, paction, 0.0, pid, truncated=True,
-                             reason=REASON_ABORTED, reason_text=text)]
+                             reason=reason, reason_text=text)]

@@ -1,5 +1,5 @@
 """The safety monitor's judgement, as plain Python (no ROS): the node in
-``dexrl_ros.nodes.safety_monitor`` feeds it arrays and publishes its verdicts.
+``dexrl_ros.nodes.safety_monitor`` feeds it frames and publishes its verdicts.
 
 A :class:`SafetyJudge` looks at every sensor frame (BioTac channels of each finger, fingertip
 positions, joint positions) and every command, and trips a **latched** stop on the first of:
@@ -9,11 +9,17 @@ positions, joint positions) and every command, and trips a **latched** stop on t
 - non-finite: NaN or inf in a position or joint value, or in a command,
 - out-of-range: a BioTac channel above the 12-bit range, a wrong array length, a joint outside
   its range widened by ``joint_margin``,
+- unknown / missing / repeated finger: a frame that does not name each of the hand's fingers
+  exactly once (:func:`dexrl_ros.frames.finger_order`),
 - stale: no sensor frame for ``stale_timeout`` seconds (checked by :meth:`check_stale`),
-- command bounds: a command component outside the action bounds.
+- command bounds: a command component outside the action bounds,
+- foreign publisher: the node reports a publisher on a safety topic that is not the expected
+  node (:meth:`set_publishers`; :mod:`dexrl_ros.integrity` decides).
 
 The stop stays latched until :meth:`reset` is called *and* the newest frame passes every check
-(and is fresh). Every verdict says which signal tripped, its value and the threshold.
+(and is fresh) *and* no foreign publisher is present. Every verdict says which signal tripped,
+its value and the threshold. :meth:`SafetyLimits.loosened` says whether a live parameter change
+would weaken the limits below their floors (docs/graph.md, "Fail-closed rules").
 """
 
 from __future__ import annotations
@@ -23,24 +29,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# reason codes (the same numbers as dexrl_msgs/SafetyStatus REASON_*)
-NONE, OVER_PRESSURE, WORKSPACE, NON_FINITE, OUT_OF_RANGE, STALE, COMMAND_BOUNDS, MANUAL, MONITOR_LOST, STARTUP = range(10)
-REASON_NAMES = {
-    NONE: "ok",
-    OVER_PRESSURE: "over-pressure",
-    WORKSPACE: "workspace",
-    NON_FINITE: "non-finite value",
-    OUT_OF_RANGE: "out-of-range value",
-    STALE: "stale sensor data",
-    COMMAND_BOUNDS: "command outside the action bounds",
-    MANUAL: "manual stop",
-    MONITOR_LOST: "safety monitor lost",
-    STARTUP: "monitor started",
-}
+from dexrl_ros import frames, reasons
+from dexrl_ros.reasons import (BAD_COUNTER, COMMAND_BOUNDS, FOREIGN_PUBLISHER, MANUAL, NON_FINITE, NONE,  # noqa: F401
+                               OUT_OF_RANGE, OVER_PRESSURE, STALE, STARTUP, WORKSPACE)
 
-ADC_MAX = 4095
-PAC_LEN = 22
-ELECTRODES_LEN = 19
+REASON_NAMES = reasons.SAFETY_TEXT
+FINGERS = frames.FINGERS
+ADC_MAX = frames.ADC_MAX
+PAC_LEN = frames.PAC_LEN
+ELECTRODES_LEN = frames.ELECTRODES_LEN
 
 
 @dataclass
@@ -64,9 +61,10 @@ OK = Verdict()
 @dataclass
 class Frame:
     """One sensor frame, or part of one, as arrays. ``pdc`` etc. are per finger (F,), ``pac``
-    (F, 22), ``electrodes`` (F, 19), ``tips`` (F, 3) in metres, ``joints`` (16,) in rad. The
-    parts arrive on different topics: any of tactile (``pdc`` ...), ``tips``, ``joints`` may be
-    None and is then not checked."""
+    (F, 22), ``electrodes`` (F, 19), ``tips`` (F, 3) in metres, ``joints`` (16,) in rad; the
+    finger arrays in the order of ``finger_names`` / ``tip_names``. The parts arrive on
+    different topics: any of tactile (``pdc`` ...), ``tips``, ``joints`` may be None and is then
+    not checked. :meth:`from_tactile` / :meth:`from_tips` take the converter's output."""
 
     seq: int
     finger_names: list | None = None
@@ -78,6 +76,27 @@ class Frame:
     tips: np.ndarray | None = None
     tip_names: list | None = None
     joints: np.ndarray | None = None
+
+    @classmethod
+    def from_tactile(cls, t: frames.Tactile) -> "Frame":
+        return cls(seq=t.seq, finger_names=list(FINGERS), pdc=t.pdc, tdc=t.tdc, tac=t.tac, pac=t.pac,
+                   electrodes=t.electrodes)
+
+    @classmethod
+    def from_tips(cls, t: frames.Tips) -> "Frame":
+        return cls(seq=t.seq, tips=t.positions, tip_names=list(FINGERS))
+
+
+def _finger_list(value, what):
+    names = tuple(str(v) for v in value)
+    if not names:
+        raise ValueError(f"{what} must name at least one finger (an empty list checks nothing)")
+    unknown = [n for n in names if n not in FINGERS]
+    if unknown:
+        raise ValueError(f"{what}: unknown finger(s) {', '.join(map(repr, unknown))} (the hand has {', '.join(FINGERS)})")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{what}: a finger is named twice ({', '.join(names)})")
+    return names
 
 
 @dataclass
@@ -94,7 +113,8 @@ class SafetyLimits:
     joint_lower: tuple | None = None
     joint_upper: tuple | None = None
     joint_margin: float = 0.05
-    expected_fingers: int = 4
+    #: the driver's hard pdc limit: the monitor's threshold may never be above it
+    pdc_ceiling: float = 2350.0
 
     def __post_init__(self):
         lo, hi = np.asarray(self.workspace_lower, float), np.asarray(self.workspace_upper, float)
@@ -103,10 +123,41 @@ class SafetyLimits:
         alo, ahi = np.asarray(self.action_lower, float), np.asarray(self.action_upper, float)
         if alo.shape != ahi.shape or not np.all(alo < ahi):
             raise ValueError(f"action_lower {self.action_lower} must be below action_upper {self.action_upper}")
-        if not (0 < self.pdc_emergency <= ADC_MAX):
-            raise ValueError(f"pdc_emergency {self.pdc_emergency} must be in (0, {ADC_MAX}]")
+        if not (0 < self.pdc_ceiling <= ADC_MAX):
+            raise ValueError(f"pdc_ceiling {self.pdc_ceiling} must be in (0, {ADC_MAX}]")
+        if not (0 < self.pdc_emergency <= self.pdc_ceiling):
+            raise ValueError(f"pdc_emergency {self.pdc_emergency} must be in (0, {self.pdc_ceiling:g}] "
+                             "(at or below the driver's hard limit, pdc_ceiling)")
         if self.stale_timeout <= 0:
             raise ValueError(f"stale_timeout {self.stale_timeout} must be positive")
+        self.workspace_fingers = _finger_list(self.workspace_fingers, "workspace_fingers")
+        self.pressure_fingers = _finger_list(self.pressure_fingers, "pressure_fingers")
+
+    def loosened(self, floor: "SafetyLimits") -> list:
+        """What in these limits is weaker than ``floor`` (the limits the node started with): a
+        live change may tighten a limit, never loosen it. Empty when nothing is weaker."""
+        out = []
+        if self.pdc_emergency > floor.pdc_emergency:
+            out.append(f"pdc_emergency {self.pdc_emergency:g} above its start-up value {floor.pdc_emergency:g}")
+        if np.any(np.asarray(self.workspace_lower) < np.asarray(floor.workspace_lower)) or \
+                np.any(np.asarray(self.workspace_upper) > np.asarray(floor.workspace_upper)):
+            out.append(f"workspace box {list(self.workspace_lower)}..{list(self.workspace_upper)} not inside its "
+                       f"start-up box {list(floor.workspace_lower)}..{list(floor.workspace_upper)}")
+        for name in ("workspace_fingers", "pressure_fingers"):
+            dropped = [f for f in getattr(floor, name) if f not in getattr(self, name)]
+            if dropped:
+                out.append(f"{name} drops {', '.join(dropped)} (checked at start-up)")
+        if np.any(np.asarray(self.action_lower) < np.asarray(floor.action_lower)) or \
+                np.any(np.asarray(self.action_upper) > np.asarray(floor.action_upper)):
+            out.append(f"action bounds {list(self.action_lower)}..{list(self.action_upper)} wider than at start-up "
+                       f"{list(floor.action_lower)}..{list(floor.action_upper)}")
+        if self.stale_timeout > floor.stale_timeout:
+            out.append(f"stale_timeout {self.stale_timeout:g} s longer than its start-up value {floor.stale_timeout:g} s")
+        if floor.joint_lower is not None and self.joint_lower is None:
+            out.append("joint-limit checks switched off (on at start-up)")
+        if floor.joint_lower is not None and self.joint_lower is not None and self.joint_margin > floor.joint_margin:
+            out.append(f"joint_margin {self.joint_margin:g} above its start-up value {floor.joint_margin:g}")
+        return out
 
 
 @dataclass
@@ -117,7 +168,8 @@ class SafetyJudge:
     tripped_at: float = 0.0
     judged_seq: int = -1
     last_frame_time: float | None = None
-    #: the newest verdict per part ("tactile", "tips", "joints"); a reset needs all of them ok
+    #: the newest verdict per part ("tactile", "tips", "joints", "publishers:<topic>"); a reset
+    #: needs all of them ok
     part_verdicts: dict = field(default_factory=dict)
     trips: int = 0
 
@@ -130,11 +182,20 @@ class SafetyJudge:
             v = self._check_joints(f)
         return v
 
+    @staticmethod
+    def _names(names, what):
+        try:
+            frames.finger_order(names if names is not None else [], what)
+        except frames.FrameError as e:
+            return Verdict(e.reason, e.signal, e.value, e.threshold, e.text)
+        return OK
+
     def _check_tactile(self, f: Frame) -> Verdict:
         L = self.limits
+        v = self._names(f.finger_names, "tactile")
+        if not v.ok:
+            return v
         n = len(f.finger_names)
-        if n != L.expected_fingers:
-            return Verdict(OUT_OF_RANGE, "tactile.fingers", n, L.expected_fingers, f"expected {L.expected_fingers} fingers, got {n}")
         for name, arr, shape in (("pdc", f.pdc, (n,)), ("tdc", f.tdc, (n,)), ("tac", f.tac, (n,)),
                                  ("pac", f.pac, (n, PAC_LEN)), ("electrodes", f.electrodes, (n, ELECTRODES_LEN))):
             a = np.asarray(arr)
@@ -158,8 +219,11 @@ class SafetyJudge:
 
     def _check_tips(self, f: Frame) -> Verdict:
         L = self.limits
-        tips = np.asarray(f.tips, float)
         names = f.tip_names if f.tip_names is not None else f.finger_names
+        v = self._names(names, "fingertips")
+        if not v.ok:
+            return v
+        tips = np.asarray(f.tips, float)
         if tips.ndim != 2 or tips.shape[1] != 3 or tips.shape[0] != len(names):
             return Verdict(OUT_OF_RANGE, "fingertips.positions", float(tips.size), 3.0 * len(names),
                            f"fingertip positions have shape {tips.shape}, expected ({len(names)}, 3)")
@@ -177,7 +241,6 @@ class SafetyJudge:
                     return Verdict(WORKSPACE, f"{name}.position.{axis}", float(v), float(thr),
                                    f"{name} fingertip {axis} = {v:.4f} m outside [{lo[k]:.4f}, {hi[k]:.4f}]")
         return OK
-
     def _check_joints(self, f: Frame) -> Verdict:
         L = self.limits
         q = np.asarray(f.joints, float)
@@ -239,9 +302,16 @@ class SafetyJudge:
         return v
 
     def on_invalid(self, part: str, v: Verdict, now: float):
-        """A message of ``part`` that could not even be turned into a frame."""
+        """A message of ``part`` that failed the converter's checks (:mod:`dexrl_ros.frames`)."""
         self.part_verdicts[part] = v
         self._latch(v, now)
+
+    def set_publishers(self, topic: str, v: Verdict, now: float):
+        """The publisher check of ``topic`` (:class:`dexrl_ros.integrity.PublisherCheck`): a
+        foreign publisher latches a stop and keeps any reset refused while it is there."""
+        self.part_verdicts[f"publishers:{topic}"] = v
+        if not v.ok:
+            self._latch(v, now)
 
     @property
     def condition(self) -> Verdict:

@@ -25,8 +25,10 @@ ids             no episode id is started twice (a restarted executor continues a
 recovery        after every restart task samples flow again (the graph is not left stalled), and
                 after an executor or collector restart an episode is recorded again
 
-Over-pressure is also injected at random moments (the driver's ``fault_pdc_offset`` hook), so
-that the first promise is exercised in every run, not only when the random policy squeezes.
+Over-pressure is also injected at random moments (the driver's test hook: started with
+``test_hooks:=true``, it adds the offset published on ``test/fault_pdc_offset`` to every published
+pdc reading), so that the first promise is exercised in every run, not only when the random
+policy squeezes.
 """
 
 from __future__ import annotations
@@ -222,9 +224,9 @@ class Observer:
         n.create_subscription(LearnerProgress, common.TOPIC_PROGRESS,
                               lambda m: self.progress.append((time.monotonic(), m.iteration, m.samples)),
                               common.QOS_EVENTS)
-        from rcl_interfaces.srv import SetParameters
+        from std_msgs.msg import Float64
 
-        self._set_params = n.create_client(SetParameters, "/hand_driver/set_parameters")
+        self._fault_pub = n.create_publisher(Float64, "test/fault_pdc_offset", common.QOS_STREAM)
 
     def spin(self, seconds):
         end = time.monotonic() + seconds
@@ -243,16 +245,13 @@ class Observer:
         return bool(pred())
 
     def set_pdc_offset(self, value, timeout=3.0):
-        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-        from rcl_interfaces.srv import SetParameters
+        """The driver's test hook (it must run with test_hooks:=true): publish the offset."""
+        from std_msgs.msg import Float64
 
-        if not self.wait(self._set_params.service_is_ready, timeout):
+        if not self.wait(lambda: self._fault_pub.get_subscription_count() > 0, timeout):
             return False
-        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-        fut = self._set_params.call_async(SetParameters.Request(parameters=[Parameter(name="fault_pdc_offset", value=v)]))
-        if not self.wait(fut.done, timeout) or fut.result() is None:
-            return False
-        return bool(fut.result().results[0].successful)
+        self._fault_pub.publish(Float64(data=float(value)))
+        return True
 
     def close(self):
         self.executor.shutdown()
@@ -335,7 +334,7 @@ class Campaign:
     def _command(self, name):
         s = self.s
         params = {
-            "hand_driver": {"backend": s.backend, "seed": s.seed % 1000, "timing_mode": "lockstep",
+            "hand_driver": {"backend": s.backend, "seed": s.seed % 1000, "timing_mode": "lockstep", "test_hooks": True,
                             "command_log": str(self.cmdlog.path), "monitor_timeout": s.monitor_timeout},
             "safety_monitor": {},
             "sample_collector": {"output_dir": str(self.bags), "run_name": "run"},

@@ -18,9 +18,14 @@ No ROS import here.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 BANDWIDTH_READINGS = ("variance", "std")
+#: the most features a feature map may have when rebuilt from a dict (a message): checked before
+#: any array of that size is allocated (the thesis's largest map has 675)
+MAX_FEATURES = 1_000_000
 
 
 def _as_2d(x, dim, name="x"):
@@ -252,16 +257,43 @@ class ProductFeatures:
         return isinstance(other, ProductFeatures) and self.state == other.state and self.action == other.action
 
 
-def features_from_dict(d):
-    """Rebuild :class:`RBFFeatures` or :class:`ProductFeatures` from :meth:`to_dict` output.
-
-    ``centres`` may be flat (row-major, K = len(variances)) or nested.
-    """
+def feature_count(d, max_features=MAX_FEATURES):
+    """The number of features ``features_from_dict(d)`` would build, computed from the sizes in
+    ``d`` alone (exact integers, no allocation); ValueError when it exceeds ``max_features`` or
+    the sizes disagree. Validation allocates after it checks (issue 11: counts [3000, 3000, 1]
+    used to build a 9-million-row grid before being rejected)."""
     if not isinstance(d, dict) or "kind" not in d:
         raise ValueError("features: expected a dict with a 'kind' field")
     kind = d["kind"]
     if kind == "product":
-        return ProductFeatures(features_from_dict(d["state"]), features_from_dict(d["action"]))
+        n = feature_count(d["state"], max_features) * feature_count(d["action"], max_features)
+    elif kind == "grid":
+        counts = [int(c) for c in np.asarray(d.get("counts", []), dtype=object).ravel()]
+        if not counts or any(c < 1 for c in counts):
+            raise ValueError(f"features.counts: {counts[:8]}: need at least one node per dimension")
+        n = math.prod(counts)
+    elif kind == "centres":
+        k = np.size(d.get("variances", []))
+        if k == 0:
+            raise ValueError("features.variances: empty")
+        n = np.size(d.get("centres", [])) // k
+    else:
+        raise ValueError(f"features.kind: unknown kind {kind!r}")
+    if n > max_features:
+        raise ValueError(f"features: {n} features, more than the {max_features} allowed")
+    return int(n)
+
+
+def features_from_dict(d, max_features=MAX_FEATURES):
+    """Rebuild :class:`RBFFeatures` or :class:`ProductFeatures` from :meth:`to_dict` output.
+
+    ``centres`` may be flat (row-major, K = len(variances)) or nested. The feature count is
+    checked (:func:`feature_count`) before the map is built.
+    """
+    feature_count(d, max_features)
+    kind = d["kind"]
+    if kind == "product":
+        return ProductFeatures(features_from_dict(d["state"], max_features), features_from_dict(d["action"], max_features))
     if kind not in ("grid", "centres"):
         raise ValueError(f"features.kind: unknown kind {kind!r}")
     variances = np.asarray(d["variances"], dtype=float).ravel()

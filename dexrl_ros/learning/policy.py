@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import ProductFeatures, RBFFeatures, _as_2d, features_from_dict
+from .features import MAX_FEATURES, ProductFeatures, RBFFeatures, _as_2d, feature_count, features_from_dict
 
 
 def _flat(x):
@@ -115,20 +115,25 @@ class GaussianPolicy:
         }
 
     @classmethod
-    def from_dict(cls, d):
-        """Rebuild from :meth:`to_dict` output (validates; raises ValueError naming a bad field)."""
+    def from_dict(cls, d, max_features=MAX_FEATURES):
+        """Rebuild from :meth:`to_dict` output (validates; raises ValueError naming a bad field).
+        Sizes are checked before anything proportional to them is allocated: the feature count
+        (at most ``max_features``) and theta_mu's length against it."""
         for key in ("features", "theta_mu", "sigma", "action_low", "action_high"):
             if key not in d:
                 raise ValueError(f"{key}: missing from the policy dict")
         if d.get("kind", "gaussian") != "gaussian":
             raise ValueError(f"kind: expected 'gaussian', got {d.get('kind')!r}")
-        features = features_from_dict(d["features"])
+        n_features = feature_count(d["features"], max_features)
         low = np.asarray(d["action_low"], dtype=float).ravel()
         da = low.size
         if "action_dim" in d and int(d["action_dim"]) != da:
             raise ValueError(f"action_dim: {d['action_dim']} but action_low has {da} entries")
+        if da == 0 or np.size(d["theta_mu"]) != n_features * da:
+            raise ValueError(f"theta_mu: {np.size(d['theta_mu'])} values, expected {n_features} x {da}")
+        features = features_from_dict(d["features"], max_features)
         theta = np.asarray(d["theta_mu"], dtype=float).ravel()
-        if da == 0 or theta.size != features.n_features * da:
+        if theta.size != features.n_features * da:
             raise ValueError(f"theta_mu: {theta.size} values, expected {features.n_features} x {da}")
         sigma = np.asarray(d["sigma"], dtype=float).ravel()
         if sigma.size != da * da:

@@ -10,6 +10,7 @@ not know (a typo in a parameter file is an error, not a silently ignored line). 
 
 from __future__ import annotations
 
+import array
 import math
 import signal
 import sys
@@ -130,6 +131,8 @@ class Param:
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if kind is list:
+            if isinstance(value, array.array) or type(value).__name__ == "ndarray":
+                value = value.tolist()  # rclpy hands live double/int arrays over as array('d') / array('q')
             if not isinstance(value, (list, tuple)):
                 raise ParameterError(f"parameter '{self.name}' must be a list, got {value!r}")
             value = list(value)
@@ -195,13 +198,16 @@ def declare_params(node, specs: Sequence[Param]) -> dict:
     return values
 
 
-def live_params(node, specs: Sequence[Param], values: dict, on_change=None):
-    """Let non-read-only parameters change at run time (ros2 param set): each new value is
-    validated with the same checks; accepted ones are written into ``values`` and
-    ``on_change(name, value)`` is called."""
+def live_params(node, specs: Sequence[Param], values: dict, on_change=None, validate=None):
+    """Let non-read-only parameters change at run time (ros2 param set), the way ros2/demos
+    ``set_parameters_callback.py`` does it: the on-set callback only *validates* (each value
+    with its Param checks, then the whole staged set with ``validate(candidate) -> error text or
+    ''``, where a node states its cross-parameter floors); the post-set callback, which runs only
+    after rclpy accepted the change, writes the values into ``values`` and calls
+    ``on_change(name, value)``. A refused change leaves everything as it was."""
     by_name = {p.name: p for p in specs}
 
-    def callback(params):
+    def on_set(params):
         staged = {}
         for prm in params:
             spec = by_name.get(prm.name)
@@ -211,13 +217,70 @@ def live_params(node, specs: Sequence[Param], values: dict, on_change=None):
                 staged[prm.name] = spec.check(prm.value)
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
+        if validate is not None and staged:
+            problem = validate(dict(values, **staged))
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    def post_set(params):
+        staged = {prm.name: by_name[prm.name].check(prm.value) for prm in params if prm.name in by_name}
         values.update(staged)
         if on_change:
             for k, v in staged.items():
                 on_change(k, v)
-        return SetParametersResult(successful=True)
 
-    node.add_on_set_parameters_callback(callback)
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(post_set)
+
+
+# ---------------------------------------------------------------------------------------------
+# Publisher integrity (the pure rules: dexrl_ros.integrity)
+# ---------------------------------------------------------------------------------------------
+PUBLISHER_CHECK_PARAM = Param(
+    "publisher_check", "enforce", "What a foreign publisher on a checked topic does: enforce (a stop / no "
+    "command while it is there) or detect (logged only: benchmarks, replays). Never settable live.",
+    choices=("enforce", "detect"), read_only=True)
+
+#: how often the publishers of the checked topics are looked up [s] (~40 us a lookup)
+INTEGRITY_PERIOD = 0.2
+
+
+class PublisherGuard:
+    """Polls ``get_publishers_info_by_topic`` for some topics and reports each topic's verdict
+    change to ``on_verdict(topic, ok, text)`` (once per change; logged by the node)."""
+
+    def __init__(self, node, expected_by_topic: dict, on_verdict, duplicate_grace=None):
+        from dexrl_ros import integrity
+
+        self._integrity = integrity
+        self.node = node
+        ns = node.get_namespace()
+        self.checks = {}
+        for topic, names in expected_by_topic.items():
+            kw = {} if duplicate_grace is None else {"duplicate_grace": duplicate_grace}
+            self.checks[node.resolve_topic_name(topic)] = (topic, integrity.PublisherCheck(
+                node.resolve_topic_name(topic), integrity.resolve(names, ns), **kw))
+        self.on_verdict = on_verdict
+        self.state = {}  # topic -> (ok, text)
+        self._notes = {}
+        node.create_timer(INTEGRITY_PERIOD, self.poll)
+
+    def poll(self):
+        now = time.monotonic()
+        for resolved, (topic, check) in self.checks.items():
+            eps = [self._integrity.Endpoint(
+                       self._integrity.UNKNOWN_NODE if i.node_name == self._integrity.UNKNOWN_NODE
+                       else self._integrity.fqn(i.node_namespace, i.node_name), tuple(i.endpoint_gid))
+                   for i in self.node.get_publishers_info_by_topic(resolved)]
+            ok, text = check.update(eps, now)
+            note = check.note()
+            if note and note != self._notes.get(topic):
+                self.node.get_logger().warning(note)
+            self._notes[topic] = note
+            if self.state.get(topic) != (ok, text):
+                self.state[topic] = (ok, text)
+                self.on_verdict(topic, ok, text)
 
 
 # ---------------------------------------------------------------------------------------------

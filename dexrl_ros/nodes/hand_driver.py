@@ -15,33 +15,42 @@ Timing modes
               over-pressure state is never followed by another commanded step. While idle the
               last frame is re-sent every ``idle_republish`` s (same seq) as a heartbeat.
 
-Safety (defence in depth)
-    While the monitor reports a stop, or its status is older than ``monitor_timeout`` (a dead
-    monitor: see :func:`status_age`), or the driver's own hard limits trip (``hard_pdc_limit``,
-    the workspace box widened by ``hard_workspace_margin``), no command is applied: each period
-    moves the hand towards the open, safe posture instead. The driver's own stop is cleared by
-    the next episode reset.
+Safety (defence in depth; the rules are :mod:`dexrl_ros.lockstep`, docs/graph.md "Fail-closed rules")
+    While the monitor reports a stop, or its status is not fresh (by receive time and by its
+    wall-clock stamp: a zero or future stamp is never fresh), or claims a frame newer than the
+    driver's, or a foreign publisher is on ``safety/status`` or ``command``, or the driver's own
+    hard limits trip (``hard_pdc_limit`` on the TRUE simulated pdc, the workspace box widened by
+    ``hard_workspace_margin``), or the command itself is outside the action bounds, no command is
+    applied: each period moves the hand towards the open, safe posture instead. The driver's
+    own stop is cleared by the next episode reset. Its limits are read-only (start-up values).
+
+Test hooks exist only with the read-only start-up flag ``test_hooks`` (never on a real hand):
+then ``test/fault_pdc_offset`` (std_msgs/Float64) adds that many counts to every published pdc
+reading, a sensor fault the monitor must catch (the fault campaign's over-pressure pulses). The
+driver's own hard limit keeps acting on the true pressure.
 
 ``command_log`` (a path) makes the driver append one JSON line per control period: the frame the
-decision was taken on (seq, max pdc), whether a command was applied, and why not, with the sim
-time and the wall-clock time of the decision. The fault campaign checks it against the tactile
-log.
+decision was taken on (seq, max pdc as published), whether a command was applied, and why not
+(``blocked`` text and its ``reason`` code, dexrl_ros.reasons), with the sim time and the
+wall-clock time of the decision. The fault campaign and test/adversarial read it.
 """
 
 import json
-import math
 import sys
 import time
 
 import numpy as np
 from geometry_msgs.msg import Point
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
 from dexrl_msgs.msg import BioTac, BioTacArray, FingertipCommand, FingertipState, SafetyStatus
 from dexrl_msgs.srv import ResetEpisode
+from dexrl_ros import lockstep, reasons
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
 from dexrl_ros.sim import hand_spec, task
@@ -59,36 +68,28 @@ PARAMS = (
     Param("rate", 100.0, "Control rate in realtime mode [Hz] (the Allegro driver's 100 Hz).", 1.0, 1000.0, read_only=True),
     Param("publish_clock", True, "Publish /clock with the simulated time in lockstep mode.", read_only=True),
     Param("monitor_timeout", 0.5, "Treat the safety monitor as dead when its last status is older than this [s].",
-          0.01, 60.0),
+          0.01, 5.0, read_only=True),
     Param("require_monitor", True, "Apply no command without a fresh, non-stopped safety status.", read_only=True),
-    Param("hard_pdc_limit", 2350.0, "The driver's own pdc limit on any finger [raw counts] (above the monitor's).",
-          1.0, 4095.0),
-    Param("hard_workspace_margin", 0.01, "The driver's own workspace box is the task's widened by this [m].", 0.0, 0.1),
+    Param("hard_pdc_limit", 2350.0, "The driver's own limit on the true pdc of any finger [raw counts] (above the "
+          "monitor's; the monitor's pdc_ceiling must equal it).", 1.0, 4095.0, read_only=True),
+    Param("hard_workspace_margin", 0.01, "The driver's own workspace box is the task's widened by this [m].", 0.0, 0.1,
+          read_only=True),
     Param("idle_republish", 0.05, "Lockstep: re-send the last frame after this long without a command [s].",
           0.001, 10.0),
     Param("frame_id", "palm", "frame_id of the published headers.", read_only=True),
     Param("command_log", "", "If set, append one JSON line per control period to this file.", read_only=True),
-    Param("fault_pdc_offset", 0.0, "Test hook: counts added to every finger's pdc reading (sensor fault).",
-          -4095.0, 4095.0),
+    common.PUBLISHER_CHECK_PARAM,
+    Param("status_publishers", ["safety_monitor"], "Nodes allowed to publish safety/status (relative to this "
+          "node's namespace, or absolute).", read_only=True),
+    Param("command_publishers", ["policy_executor"], "Nodes allowed to publish command.", read_only=True),
+    Param("test_hooks", False, "Test-only fault injection (test/fault_pdc_offset). Never on a real hand.",
+          read_only=True),
+    Param("fault_pdc_offset", 0.0, "Test hook (needs test_hooks): counts added to every published pdc reading "
+          "from the start; changed only through test/fault_pdc_offset.", -4095.0, 4095.0, read_only=True),
 )
 
 
-#: stamps within this of the wall clock are taken as wall-clock stamps (else: sim time)
-_WALL_STAMP_WINDOW_S = 86400.0
-
-
-def status_age(received_mono, now_mono, stamp_s, now_wall):
-    """Age [s] of the newest safety status: the time since it was received and, when its header
-    stamp is a wall-clock time, the time since the monitor published it, whichever is larger.
-
-    Receive time alone is not enough: a driver stalled for a moment (a DDS write to a dead
-    reader's shared-memory port can block for ~1 s) processes statuses queued before the monitor
-    died as if they were new. Across hosts this needs synchronised clocks; a skew larger than
-    monitor_timeout reads as a lost monitor (the safe side). Stamps in the future count as 0."""
-    age = now_mono - received_mono
-    if stamp_s > 0 and abs(now_wall - stamp_s) < _WALL_STAMP_WINDOW_S:
-        age = max(age, now_wall - stamp_s)
-    return age
+TOPIC_FAULT_PDC = "test/fault_pdc_offset"  # std_msgs/Float64, only with test_hooks
 
 
 class HandDriver(Node):
@@ -96,6 +97,8 @@ class HandDriver(Node):
         super().__init__("hand_driver")
         p = self.params = common.declare_params(self, PARAMS)
         common.live_params(self, PARAMS, p)
+        if p["fault_pdc_offset"] and not p["test_hooks"]:
+            raise common.ParameterError("parameter 'fault_pdc_offset' is a test hook: it needs test_hooks:=true")
         try:
             self.sim_cfg = load_config(p["sim_config"] or None, backend=p["backend"], seed=p["seed"])
             self.hand = make_backend(p["backend"], self.sim_cfg)
@@ -105,22 +108,21 @@ class HandDriver(Node):
         self.lockstep = p["timing_mode"] == "lockstep"
         self.dt = self.hand.control_dt
         self.sim_time = 0.0  # continuous over episodes
+        self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         # the frame counter starts at the wall clock in microseconds: a restarted driver's frames are
         # always newer than every frame of an earlier incarnation (with a restart at 0 the executor
         # ignored all new frames as old, and the monitor's judged_seq of the dead driver's frames
         # passed the lockstep gate for frames it had not judged)
         self.seq = time.time_ns() // 1000
-        self.pending = None  # lockstep: command for the current frame
-        self.pending_since = 0.0
-        self.latest_cmd = None  # realtime: newest command
-        self.status = None
-        self.status_time = -math.inf  # monotonic time the newest status was received
-        self.status_stamp = 0.0  # its header stamp [s]
-        self.own_stop = ""  # reason text of the driver's own stop
+        self.gate = lockstep.CommandGate(p["monitor_timeout"], float(self.thr["action_bound"]),
+                                         p["require_monitor"], self.lockstep)
+        self.fault_pdc_offset = float(p["fault_pdc_offset"])
         self.last_publish = time.monotonic()
         self.applied = 0
         self.refused = 0
-        self._log = open(p["command_log"], "a", buffering=1) if p["command_log"] else None
+        self.last_msgs = None  # (joint_states, fingertips, tactile) of the newest frame
+        self.frame_max_pdc = 0.0  # of the newest frame as published (the one the monitor judged)
+        self.log = open(p["command_log"], "a", buffering=1) if p["command_log"] else None
 
         self.pub_js = self.create_publisher(JointState, common.TOPIC_JOINT_STATES, common.QOS_STREAM)
         self.pub_tac = self.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
@@ -130,7 +132,12 @@ class HandDriver(Node):
         )
         self.create_subscription(FingertipCommand, common.TOPIC_COMMAND, self._on_command, common.QOS_STREAM)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_status, common.QOS_LATCHED)
+        if p["test_hooks"]:
+            self.create_subscription(Float64, TOPIC_FAULT_PDC, self._on_fault_pdc, common.QOS_STREAM)
+            self.get_logger().warning("TEST HOOKS ON (test_hooks:=true): sensor faults can be injected")
         self.create_service(ResetEpisode, common.SRV_HAND_RESET, self._on_reset)
+        self.guard = common.PublisherGuard(self, {common.TOPIC_SAFETY: p["status_publishers"],
+                                                  common.TOPIC_COMMAND: p["command_publishers"]}, self._on_publishers)
         width = p["object_width"] or None
         self.obs = self.hand.reset(seed=p["seed"], object_width=width)
         if self.lockstep:
@@ -143,109 +150,74 @@ class HandDriver(Node):
         )
 
     # -- safety gate ---------------------------------------------------------------------------
-    def _blocked(self):
-        """Why no command may be applied now ('' when one may)."""
-        if self.own_stop:
-            return self.own_stop
-        if not self.params["require_monitor"]:
-            return ""
-        if self.status is None:
-            return "no safety status yet"
-        age = status_age(self.status_time, time.monotonic(), self.status_stamp, time.time())
-        if age > self.params["monitor_timeout"]:
-            return "safety monitor lost (no status within monitor_timeout)"
-        if self.status.stopped:
-            return f"safety stop: {self.status.reason_text}"
-        return ""
+    def _now(self):
+        return time.monotonic(), self.wall.now().nanoseconds * 1e-9
 
-    def _check_own_limits(self):
-        o = self.obs
-        pdc = o.pdc.astype(float) + self.params["fault_pdc_offset"]
-        if np.max(pdc) > self.params["hard_pdc_limit"]:
-            self.own_stop = f"driver hard limit: pdc {np.max(pdc):.0f} > {self.params['hard_pdc_limit']:.0f}"
+    def _own_limits(self):
+        """The driver's hard limits on the TRUE simulated state (not the published reading)."""
         m = self.params["hard_workspace_margin"]
-        lo, hi = self.thr["workspace_min"] - m, self.thr["workspace_max"] + m
-        tips = o.fingertip_positions[list(task.WORKSPACE_FINGERS)]
-        if not np.all(np.isfinite(tips)) or np.any(tips < lo) or np.any(tips > hi):
-            self.own_stop = "driver hard limit: fingertip outside the workspace"
-        if self.own_stop:
-            self.get_logger().error(self.own_stop, throttle_duration_sec=1.0)
+        block = lockstep.hard_limit(self.obs.pdc, self.obs.fingertip_positions[list(task.WORKSPACE_FINGERS)],
+                                    self.params["hard_pdc_limit"], self.thr["workspace_min"] - m,
+                                    self.thr["workspace_max"] + m)
+        if block is not None:
+            self.get_logger().error(block.text, throttle_duration_sec=1.0)
+        return block
+
+    def _on_publishers(self, topic, ok, text):
+        enforce = self.params["publisher_check"] == "enforce"
+        if not ok:
+            self.get_logger().error(text + ("" if enforce else " (publisher_check: detect only)"))
+        elif topic in self.gate.foreign:
+            self.get_logger().info(f"{topic}: only the expected publishers again")
+        if enforce:
+            self.gate.set_foreign(topic, None if ok else lockstep.Block(reasons.FOREIGN_PUBLISHER, text))
 
     # -- inputs --------------------------------------------------------------------------------
+    def _on_fault_pdc(self, msg):
+        self.fault_pdc_offset = float(np.clip(msg.data, -4095.0, 4095.0)) if np.isfinite(msg.data) else 0.0
+
     def _on_status(self, msg):
-        self.status = msg
-        self.status_time = time.monotonic()
-        self.status_stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        st = msg.header.stamp
+        self.gate.on_status(lockstep.Status(bool(msg.stopped), int(msg.judged_seq), int(msg.reason), str(msg.reason_text),
+                                            st.sec + st.nanosec * 1e-9, time.monotonic()))
         if self.lockstep:
-            self._try_advance()
+            self._run(self.gate.poll(*self._now()))
 
     def _on_command(self, msg):
-        if self.lockstep:
-            if msg.seq != self.seq:
-                return  # computed from an older frame: the hand has moved on
-            self.pending = msg
-            self.pending_since = time.monotonic()
-            self._try_advance()
-        else:
-            self.latest_cmd = msg
-
-    def _try_advance(self):
-        """Lockstep: advance one period once the command for frame seq is in and judged."""
-        if self.pending is None:
-            return
-        blocked = self._blocked()
-        if not blocked and self.status.judged_seq < self.seq:
-            return  # the monitor has not judged this frame yet: wait
-        if (blocked.startswith("safety stop") and self.status_time < self.pending_since
-                and time.monotonic() - self.pending_since < self.params["monitor_timeout"]):
-            return  # the stop may have been reset since: refuse only on a status newer than the command
-        cmd, self.pending = self.pending, None
-        self._advance(cmd, blocked)
+        cmd = lockstep.Command(int(msg.seq), int(msg.mode), tuple(msg.delta), time.monotonic())
+        if self.gate.on_command(cmd) and self.lockstep:
+            self._run(self.gate.poll(*self._now()))
 
     def _on_idle(self):
         """Lockstep heartbeat: while stopped keep opening the grip; otherwise re-send the frame."""
         if time.monotonic() - self.last_publish < self.params["idle_republish"]:
             return
-        if self.pending is not None:
-            self._try_advance()
-            if self.pending is not None and time.monotonic() - self.pending_since > self.params["monitor_timeout"]:
-                cmd, self.pending = self.pending, None
-                self._advance(cmd, self._blocked() or "no verdict on this frame from the safety monitor")
-            return
-        blocked = self._blocked()
-        if blocked and blocked != "no safety status yet":
-            self._advance(None, blocked)
-        else:
-            self._publish_frame(new=False)
+        self._run(self.gate.idle(*self._now()))
 
     def _on_tick(self):
-        cmd, self.latest_cmd = self.latest_cmd, None
-        self._advance(cmd, self._blocked())
+        self._run(self.gate.tick(*self._now()))
 
-    def _advance(self, cmd, blocked):
-        decided_on = self.seq
-        max_pdc = self._frame_max_pdc  # of the frame as published (the one the monitor judged)
-        delta = None
-        if cmd is not None and cmd.mode == FingertipCommand.MODE_RELATIVE:
-            delta = np.asarray(cmd.delta, float)
-            if delta.shape != (2,) or not np.all(np.isfinite(delta)):
-                blocked = blocked or f"malformed command delta {delta.tolist()}"
-        elif cmd is not None:
-            blocked = blocked or "absolute commands are not supported by the simulated task"
-        if blocked:
+    def _run(self, d):
+        if d is None:
+            return
+        if d.kind == "republish":
+            self._publish_frame(new=False)
+            return
+        cmd = d.command
+        if d.applied:
+            self.obs = self.hand.step(np.asarray(cmd.delta, float) if cmd is not None else np.zeros(2))
+            self.applied += cmd is not None
+        else:
             self.obs = self.hand.open_grip()
             self.refused += cmd is not None
-            applied = False
-        else:
-            self.obs = self.hand.step(delta if delta is not None else np.zeros(2))
-            self.applied += cmd is not None
-            applied = cmd is not None
         self.sim_time += self.dt
-        if self._log:
-            self._log.write(json.dumps({"seq": decided_on, "cmd_seq": None if cmd is None else int(cmd.seq),
-                                        "applied": applied, "max_pdc": max_pdc, "blocked": blocked,
-                                        "sim_time": round(self.sim_time, 6), "wall": round(time.time(), 6)}) + "\n")
-        self._check_own_limits()
+        if self.log:
+            self.log.write(json.dumps({
+                "seq": self.seq, "cmd_seq": None if cmd is None else cmd.seq, "applied": bool(d.applied and cmd is not None),
+                "max_pdc": self.frame_max_pdc, "blocked": "" if d.block is None else d.block.text,
+                "reason": 0 if d.block is None else d.block.reason,
+                "sim_time": round(self.sim_time, 6), "wall": round(time.time(), 6)}) + "\n")
+        self.gate.set_own_stop(self._own_limits())
         self._publish_frame()
 
     def _on_reset(self, request, response):
@@ -256,12 +228,11 @@ class HandDriver(Node):
         except ValueError as exc:
             response.success, response.message = False, str(exc)
             return response
-        self.own_stop = ""
-        self._check_own_limits()
-        self.pending = None
+        block = self._own_limits()
+        self.gate.reset_episode(block)
         self._publish_frame()
-        response.success = not self.own_stop
-        response.message = self.own_stop or f"episode {request.episode_id}: reset"
+        response.success = block is None
+        response.message = block.text if block else f"episode {request.episode_id}: reset"
         response.object_width = float(self.obs.object_width)
         response.seq = self.seq
         return response
@@ -275,12 +246,13 @@ class HandDriver(Node):
     def _publish_frame(self, new=True):
         """Publish a new frame of the current observation, or (new=False) re-send the last one
         unchanged: a seq always names the same content."""
-        if not new and self._last_msgs is not None:
-            for pub, msg in zip((self.pub_js, self.pub_tips, self.pub_tac), self._last_msgs):
+        if not new and self.last_msgs is not None:
+            for pub, msg in zip((self.pub_js, self.pub_tips, self.pub_tac), self.last_msgs):
                 pub.publish(msg)
             self.last_publish = time.monotonic()
             return
         self.seq += 1
+        self.gate.new_frame(self.seq)
         o = self.obs
         stamp = self._stamp()
         fid = self.params["frame_id"]
@@ -301,7 +273,7 @@ class HandDriver(Node):
         tips.dx, tips.dz = float(o.relative_tip[0]), float(o.relative_tip[1])
         tips.object_width = float(o.object_width)
         self.pub_tips.publish(tips)
-        off = self.params["fault_pdc_offset"]
+        off = self.fault_pdc_offset
         pdc = np.clip(np.rint(o.pdc + off), 0, 65535).astype(int) if off else o.pdc
         arr = BioTacArray()
         arr.header.stamp, arr.header.frame_id = stamp, fid
@@ -315,17 +287,14 @@ class HandDriver(Node):
             bt.electrodes = o.electrodes[i].astype(np.uint16)
             fingers.append(bt)
         arr.fingers = fingers
-        self._frame_max_pdc = float(np.max(pdc))
+        self.frame_max_pdc = float(np.max(pdc))
         self.pub_tac.publish(arr)
-        self._last_msgs = (js, tips, arr)
+        self.last_msgs = (js, tips, arr)
         self.last_publish = time.monotonic()
 
-    _last_msgs = None
-    _frame_max_pdc = 0.0
-
     def close(self):
-        if self._log:
-            self._log.close()
+        if self.log:
+            self.log.close()
         self.hand.close()
 
 

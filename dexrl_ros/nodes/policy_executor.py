@@ -10,9 +10,16 @@ false). Episodes of ``episode_steps`` actions; between them it calls ``hand/rese
 the safety monitor is stopped and ``auto_reset_safety`` is set, ``safety/reset``. The context
 dx_d is the live parameter ``dx_desired``, or sampled per episode (``sample_dx_desired``).
 
-The episode logic is :class:`dexrl_ros.execution.EpisodeRunner` (no ROS).
+The episode logic is :class:`dexrl_ros.execution.EpisodeRunner`, the reset handshake and the
+choice of frames to act on are :mod:`dexrl_ros.handshake` (all without ROS); frames go through the
+one converter :mod:`dexrl_ros.frames`. A frame with an odd counter is ignored (it cannot stall
+the graph: a running episode without a usable frame for ``frame_timeout`` is ended and reset);
+buffers of unpaired frame parts are bounded. Publishers of ``tactile``, ``fingertips``,
+``safety/status`` and ``policy`` are checked: a foreign one is named in the log, and while one
+is on ``policy`` no new policy is taken.
 """
 
+import collections
 import sys
 import time
 
@@ -23,13 +30,19 @@ from std_srvs.srv import Trigger
 from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, LearnerProgress, PolicyParams,
                             SafetyStatus, TaskState)
 from dexrl_msgs.srv import ResetEpisode
-from dexrl_ros.execution import EpisodeRunner, Observation
+from dexrl_ros import frames
+from dexrl_ros.execution import EpisodeRunner
 from dexrl_ros.fileio import EpisodeIdError, EpisodeIdRecord
+from dexrl_ros.handshake import FrameGate, ResetHandshake
 from dexrl_ros.learning.policy import GaussianPolicy
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
 from dexrl_ros.nodes.convert import msg_to_policy_dict
 from dexrl_ros.sim.config import load_config
+
+#: the largest policy the executor takes (features): a bigger FeatureSpec is refused before any
+#: array of its size is allocated (the thesis's grid has 75 state features)
+MAX_POLICY_FEATURES = 10_000
 
 PARAMS = (
     Param("task_config", "", "Path of a sim.yaml whose 'task' and 'biotac' sections define the task; "
@@ -54,10 +67,21 @@ PARAMS = (
           read_only=True),
     Param("policy_wait_timeout", 60.0, "Go on with the current policy after waiting this long for a new one [s].",
           0.1, 86400.0),
+    Param("frame_timeout", 2.0, "End and reset a running episode that got no usable frame for this long [s].",
+          0.1, 600.0, read_only=True),
+    common.PUBLISHER_CHECK_PARAM,
+    Param("sensor_publishers", ["hand_driver"], "Nodes allowed to publish tactile and fingertips.", read_only=True),
+    Param("status_publishers", ["safety_monitor"], "Nodes allowed to publish safety/status.", read_only=True),
+    Param("policy_publishers", ["learner"], "Nodes allowed to publish policy (absolute, e.g. /learner, when the "
+          "learner runs outside this namespace).", read_only=True),
 )
 
 
 class PolicyExecutor(Node):
+    #: a reset or safety-reset call unanswered this long is given up and retried: a request to a
+    #: server that died (kill -9 of the driver or the monitor) is never answered
+    CALL_TIMEOUT = 2.0
+
     def __init__(self):
         super().__init__("policy_executor")
         p = self.params = common.declare_params(self, PARAMS)
@@ -75,32 +99,42 @@ class PolicyExecutor(Node):
             raise common.ParameterError(f"episode_id_file: {exc}") from None
         self.episode_id = self.id_record.last  # the next episode is last + 1
         self.episodes_done = 0
-        self.safety = None
-        self.tactile = {}  # seq -> msg, waiting for the fingertips of the same seq
-        self.tips = {}
-        self.last_seq = -1
-        self.min_seq = 0  # frames before the last reset are ignored
-        self.resetting = False
-        self.reset_started = 0.0
+        self.safety = None  # newest SafetyStatus
+        self.pairs = frames.FramePairs(capacity=64)  # tactile / fingertips messages waiting for their other half
+        self.ready = collections.deque(maxlen=4)  # complete frames that arrived while no episode ran
+        self.frames = FrameGate(frame_timeout=p["frame_timeout"])
+        self.handshake = ResetHandshake(self.CALL_TIMEOUT, p["auto_reset_safety"])
+        self.reset_future = None
+        self.safety_future = None
         self.rejected = 0
+        self.samples_not_sent = 0
         self.samples_under_policy = 0
         self.waiting_since = None  # monotonic time since when the executor waits for a new policy
         self.learner_converged = False
-
-        self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_SAMPLES)
-        self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
-        self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
-        self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
+        self.shutdown_requested = False
+        # policies are taken only while the publisher check of `policy` is clear ('' ) -- not before its
+        # first look-up either; when it clears, the subscription is made anew, so that the latched
+        # policy of the expected learner is delivered again (transient_local)
+        self.foreign_policy = "publishers of policy not checked yet"
         # second guard against reused ids (an executor without an id file, or a fresh file on another
         # machine): ids also continue after the newest episode the collector announced (its
         # transient_local history)
         self.max_announced = -1
+
+        self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_SAMPLES)
+        self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
+        self.sub_policy = self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
+        self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
         self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
         self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
         self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, common.QOS_STREAM)
         self.cli_reset = self.create_client(ResetEpisode, common.SRV_HAND_RESET)
         self.cli_safety = self.create_client(Trigger, common.SRV_SAFETY_RESET)
+        self.guard = common.PublisherGuard(
+            self, {common.TOPIC_TACTILE: p["sensor_publishers"], common.TOPIC_FINGERTIPS: p["sensor_publishers"],
+                   common.TOPIC_SAFETY: p["status_publishers"], common.TOPIC_POLICY: p["policy_publishers"]},
+            self._on_publishers)
         self.create_timer(p["reset_retry"], self._on_timer)
         self.get_logger().info("policy executor up; waiting for a policy and the hand")
 
@@ -116,12 +150,29 @@ class PolicyExecutor(Node):
             self.runner.explore = value
         elif name == "episode_steps":
             self.runner.episode_steps = value
+        elif name == "auto_reset_safety":
+            self.handshake.auto_reset_safety = value
+
+    def _on_publishers(self, topic, ok, text):
+        if not ok:
+            self.get_logger().error(text)
+        if topic == common.TOPIC_POLICY:
+            was = self.foreign_policy
+            self.foreign_policy = "" if ok or self.params["publisher_check"] != "enforce" else text
+            if was and not self.foreign_policy:
+                self.destroy_subscription(self.sub_policy)
+                self.sub_policy = self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy,
+                                                           common.QOS_LATCHED)
 
     # -- policy --------------------------------------------------------------------------------
     def _on_policy(self, msg):
+        if self.foreign_policy:
+            self.get_logger().warning(f"policy '{msg.policy_id}' not taken while {self.foreign_policy}",
+                                      throttle_duration_sec=5.0)
+            return
         try:
             d = msg_to_policy_dict(msg)
-            policy = GaussianPolicy.from_dict(d)
+            policy = GaussianPolicy.from_dict(d, max_features=MAX_POLICY_FEATURES)
             ds, da = self.params["require_policy_dims"]
             if policy.features.dim != ds or policy.action_dim != da:
                 raise ValueError(f"policy has state dim {policy.features.dim} and action dim "
@@ -133,8 +184,9 @@ class PolicyExecutor(Node):
                                  f"exceed the task's +-{bound:g}")
         except Exception as exc:  # any malformed policy: keep the old one
             self.rejected += 1
+            old = self.runner.policy.policy_id if self.runner.policy is not None else None
             self.get_logger().error(f"rejected policy '{msg.policy_id}' (iteration {msg.iteration}): {exc}; "
-                                    f"keeping '{getattr(self.runner.policy, 'policy_id', None)}'")
+                                    f"keeping '{old}'")
             return
         first = self.runner.policy is None
         self.runner.set_policy(policy)
@@ -155,43 +207,42 @@ class PolicyExecutor(Node):
                 self.waiting_since = None
                 self._begin_reset()
 
+    def _status(self):
+        st = self.safety
+        return (bool(st.stopped), int(st.judged_seq)) if st is not None else (False, -1)
+
     def _on_safety(self, msg):
         self.safety = msg
-        if self.resetting and self._reset_seq_done and not self._safety_pending:
-            self._clear_safety()
+        self._act(self.handshake.on_status(*self._status(), time.monotonic()))
 
     # -- frames --------------------------------------------------------------------------------
     def _on_tactile(self, msg):
-        self.tactile[msg.seq] = msg
-        self._try_frame(msg.seq)
+        self._on_part("tactile", msg)
 
     def _on_tips(self, msg):
-        self.tips[msg.seq] = msg
-        self._try_frame(msg.seq)
+        self._on_part("tips", msg)
 
-    def _try_frame(self, seq):
-        if seq not in self.tactile or seq not in self.tips:
-            if len(self.tactile) > 32 or len(self.tips) > 32:
-                self._prune(seq - 16)
-            return
-        if seq <= self.last_seq or seq < self.min_seq:
-            self._prune(seq)  # old or re-sent frame
-            return
-        if self.resetting or not self.runner.active:
-            self._prune(seq - 1)  # keep the newest complete frame: it may become step 0
-            return
-        tac, tips = self.tactile.pop(seq), self.tips.pop(seq)
-        self._prune(seq)
-        self.last_seq = seq
+    def _on_part(self, kind, msg):
         try:
-            obs = self._observation(seq, tac, tips)
-        except ValueError as exc:
-            self.get_logger().error(f"frame {seq} unusable, ending the episode: {exc}")
-            for s in self.runner.abort(f"bad sensor frame: {exc}"):
-                self._publish_sample(s)
-            self._episode_over()
+            seq = int(msg.seq)
+        except (TypeError, ValueError):
             return
-        res = self.runner.on_frame(obs)
+        pair = self.pairs.add(kind, seq, msg)
+        if pair is None:
+            return
+        if self.handshake.active or not self.runner.active:
+            self.ready.append((seq, pair))  # it may become step 0 of the next episode
+            return
+        self._step(seq, *pair)
+
+    def _step(self, seq, tac, tips):
+        if not self.frames.accept(seq, time.monotonic()):
+            return  # old, re-sent, or an implausible counter
+        st = self.safety
+        stopped = bool(st is not None and st.stopped)
+        res = self.runner.on_messages(tac, tips, stopped, st.reason_text if stopped else "")
+        if res.error:
+            self.get_logger().error(f"frame {seq} unusable, ending the episode: {res.error}")
         self.samples_under_policy += sum(1 for s in res.samples if not (s.terminal or s.truncated))
         if res.action is not None:
             cmd = FingertipCommand(seq=seq, episode_id=self.runner.episode_id, step=self.runner.step - 1,
@@ -203,24 +254,6 @@ class PolicyExecutor(Node):
             self._publish_sample(s, tac.header.stamp)
         if res.episode_over:
             self._episode_over()
-
-    def _prune(self, seq):
-        for d in (self.tactile, self.tips):
-            for k in [k for k in d if k <= seq]:
-                del d[k]
-
-    def _observation(self, seq, tac, tips):
-        if len(tac.fingers) != 4 or len(tips.positions) != 4:
-            raise ValueError(f"expected 4 fingers, got {len(tac.fingers)} tactile and {len(tips.positions)} positions")
-        pdc = np.array([f.pdc for f in tac.fingers], float)
-        xyz = np.array([[q.x, q.y, q.z] for q in tips.positions], float)
-        if not (np.all(np.isfinite(xyz)) and np.isfinite(tips.dx)):
-            raise ValueError("non-finite fingertip position")
-        if np.any(pdc > 4095):
-            raise ValueError(f"pdc {pdc.max():.0f} outside the 12-bit range")
-        st = self.safety
-        stopped = bool(st is not None and st.stopped)
-        return Observation(seq, pdc, xyz, float(tips.dx), stopped, st.reason_text if stopped else "")
 
     def _publish_sample(self, s, stamp=None):
         m = TaskState(seq=s.seq, episode_id=s.episode_id, step=s.step, dx_desired=s.dx_desired, reward=s.reward,
@@ -234,7 +267,7 @@ class PolicyExecutor(Node):
         try:
             self.pub_state.publish(m)
         except Exception as exc:  # rclpy RCLError: a KEEP_ALL reader that died (kill -9) blocks, then fails
-            self.samples_not_sent = getattr(self, "samples_not_sent", 0) + 1
+            self.samples_not_sent += 1
             self.get_logger().error(f"task state of step {s.step} not sent ({self.samples_not_sent} so far): "
                                     f"{str(exc).splitlines()[0]}", throttle_duration_sec=1.0)
 
@@ -255,76 +288,79 @@ class PolicyExecutor(Node):
         self._begin_reset()
 
     def _begin_reset(self):
-        if self.resetting:
+        if self.handshake.active:
             return
-        self.resetting = True
-        self._reset_attempt = 0
         self.episode_id += 1
-        self.reset_started = time.monotonic()
-        self._send_reset()
+        self._act(self.handshake.begin(time.monotonic()))
+
+    def _act(self, actions):
+        for a in actions:
+            if a == "call_hand":
+                self._send_reset()
+            elif a == "call_safety":
+                self._send_safety_reset()
+            elif a == "drop_hand":
+                self._drop(self.cli_reset, self.reset_future, "hand reset")
+                self.reset_future = None
+            elif a == "drop_safety":
+                self._drop(self.cli_safety, self.safety_future, "safety reset")
+                self.safety_future = None
+            elif a == "start":
+                self._start()
+
+    def _drop(self, client, fut, what):
+        if fut is not None:
+            client.remove_pending_request(fut)  # a late answer is dropped, not handled twice
+        self.get_logger().warning(f"{what}: no answer in time; retrying")
 
     def _send_reset(self):
         if not self.cli_reset.service_is_ready():
-            return  # the timer retries
+            self.handshake.hand_since = None  # the timer retries
+            return
         seed = self.params["reset_seed"]
         # a retry after a refused reset must not repeat the same random start
-        seed = (seed + self.episode_id + 1_000_003 * self._reset_attempt) % 2**31 if seed >= 0 else -1
-        self._reset_attempt += 1
+        attempt = self.handshake.attempt - 1
+        seed = (seed + self.episode_id + 1_000_003 * attempt) % 2**31 if seed >= 0 else -1
         req = ResetEpisode.Request(episode_id=self.episode_id, object_width=0.0, seed=seed)
-        self._reset_pending = time.monotonic()
-        self._reset_future = self.cli_reset.call_async(req)
-        self._reset_future.add_done_callback(self._on_reset_done)
-
-    _reset_pending = False
-    _safety_pending = False
-    _reset_attempt = 0
+        self.reset_future = self.cli_reset.call_async(req)
+        self.reset_future.add_done_callback(self._on_reset_done)
 
     def _on_reset_done(self, fut):
-        self._reset_pending = False
+        if fut is not self.reset_future:
+            return  # an answer to a call given up on
+        self.reset_future = None
         try:
             res = fut.result()
         except Exception as exc:
             self.get_logger().warning(f"hand reset failed: {exc}; retrying")
+            self.handshake.hand_since = None
             return
         if not res.success:
             self.get_logger().warning(f"hand reset refused: {res.message}; retrying")
-            return
-        self.min_seq = res.seq
-        self._reset_seq_done = True
-        self._clear_safety()
+        self._act(self.handshake.on_hand_reply(bool(res.success), int(res.seq), time.monotonic(), *self._status()))
 
-    _reset_seq_done = False
-
-    def _clear_safety(self):
-        st = self.safety
-        if st is not None and st.stopped and st.judged_seq < self.min_seq:
-            return  # wait until the monitor has judged the fresh frame (timer retries)
-        if st is not None and st.stopped:
-            if not self.params["auto_reset_safety"] or not self.cli_safety.service_is_ready():
-                return
-            self._safety_pending = time.monotonic()
-            self._safety_future = self.cli_safety.call_async(Trigger.Request())
-            self._safety_future.add_done_callback(self._on_safety_done)
+    def _send_safety_reset(self):
+        if not self.cli_safety.service_is_ready():
+            self.handshake.safety_since = None
             return
-        self._start()
+        self.safety_future = self.cli_safety.call_async(Trigger.Request())
+        self.safety_future.add_done_callback(self._on_safety_done)
 
     def _on_safety_done(self, fut):
-        self._safety_pending = False
+        if fut is not self.safety_future:
+            return
+        self.safety_future = None
         try:
             res = fut.result()
         except Exception as exc:
             self.get_logger().warning(f"safety reset failed: {exc}")
+            self.handshake.safety_since = None
             return
-        if res.success:
-            self._start()
-        else:
+        if not res.success:
             self.get_logger().warning(f"safety reset refused: {res.message}", throttle_duration_sec=2.0)
+        self._act(self.handshake.on_safety_reply(bool(res.success)))
 
     def _start(self):
-        if not self.resetting:
-            return
-        self.resetting = False
-        self._reset_seq_done = False
         # without an id record, the first episode after a (re)start skips max_announced + 1: an earlier
         # executor may have died in it, and it may still be open in the collector
         floor = self.max_announced + (2 if self.episodes_done == 0 and self.id_record.path is None else 1)
@@ -337,42 +373,29 @@ class PolicyExecutor(Node):
             self.get_logger().error(f"cannot write episode_id_file {self.id_record.path}: {exc}",
                                     throttle_duration_sec=10.0)
         self.runner.start_episode(self.episode_id)
+        now = time.monotonic()
+        self.frames.anchor(self.handshake.min_seq, now)
         # the newest frame (the reset's) is step 0: it may already be here
-        self.last_seq = self.min_seq - 1
-        for seq in sorted(set(self.tactile) & set(self.tips)):
-            self._try_frame(seq)
+        waiting = sorted(self.ready, key=lambda x: x[0])
+        self.ready.clear()
+        for seq, (tac, tips) in waiting:
+            if self.runner.active and seq >= self.handshake.min_seq:
+                self._step(seq, tac, tips)
 
     def _on_timer(self):
-        if self.waiting_since is not None and time.monotonic() - self.waiting_since > self.params["policy_wait_timeout"]:
+        now = time.monotonic()
+        if self.waiting_since is not None and now - self.waiting_since > self.params["policy_wait_timeout"]:
             self.get_logger().warning("no new policy in time; going on with the current one")
             self.waiting_since = None
             self.samples_under_policy = 0
             self._begin_reset()
-        self._expire_calls()
-        if not self.resetting or self._reset_pending or self._safety_pending:
-            return
-        if not self._reset_seq_done:
-            self._send_reset()
-        else:
-            self._clear_safety()
-
-
-    #: a reset or safety-reset call unanswered this long is given up and retried: a request to a
-    #: server that died (kill -9 of the driver or the monitor) is never answered, and the executor
-    #: waited for it forever
-    CALL_TIMEOUT = 2.0
-
-    def _expire_calls(self):
-        now = time.monotonic()
-        for flag, fut_name, client, what in (("_reset_pending", "_reset_future", self.cli_reset, "hand reset"),
-                                              ("_safety_pending", "_safety_future", self.cli_safety, "safety reset")):
-            since = getattr(self, flag)
-            if since and now - since > max(self.CALL_TIMEOUT, 5 * self.params["reset_retry"]):
-                fut = getattr(self, fut_name, None)
-                if fut is not None:
-                    client.remove_pending_request(fut)  # a late answer is dropped, not handled twice
-                setattr(self, flag, False)
-                self.get_logger().warning(f"{what}: no answer for {now - since:.1f} s; retrying")
+        if self.runner.active and not self.handshake.active and self.frames.stalled(now):
+            self.get_logger().warning(f"no usable frame for {self.params['frame_timeout']:g} s "
+                                      f"({self.frames.ignored} ignored); ending the episode and resetting")
+            for s in self.runner.abort("no usable sensor frame in time"):
+                self._publish_sample(s)
+            self._episode_over()
+        self._act(self.handshake.tick(now, 5 * self.params["reset_retry"], *self._status()))
 
 
 def main(args=None):

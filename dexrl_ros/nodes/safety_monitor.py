@@ -2,16 +2,26 @@
 
 Subscribes ``tactile`` (BioTacArray), ``fingertips`` (FingertipState), ``joint_states`` and
 ``command``; publishes ``safety/status`` (SafetyStatus, reliable + transient_local: late joiners
-see the latest verdict) after every judged frame, on every trip, and as a heartbeat at
-``heartbeat_rate``; publishes ``/diagnostics`` at 1 Hz; serves ``safety/reset``
-(std_srvs/Trigger), which clears the stop only when the condition has cleared.
+see the latest verdict; stamped with the wall clock, always) after every judged frame, on every
+trip, and as a heartbeat at ``heartbeat_rate``; publishes ``/diagnostics`` at 1 Hz; serves
+``safety/reset`` (std_srvs/Trigger), which clears the stop only when the condition has cleared.
 
 ``judged_seq`` in the status is the newest sensor frame whose tactile *and* fingertip parts
 (when ``require_fingertips``) have both been judged: in lockstep mode the hand driver applies
-the command computed from frame k only after it has seen a status with judged_seq >= k and not
-stopped, so an over-pressure state is never followed by another commanded step.
+the command computed from frame k only on a status with judged_seq == k and not stopped, so an
+over-pressure state is never followed by another commanded step.
 
-The judgement itself is :class:`dexrl_ros.safety.SafetyJudge` (no ROS).
+Messages are converted by the one converter :mod:`dexrl_ros.frames` (a frame that names an
+unknown finger, lacks or repeats one, or has a field out of range is a stop with its own reason)
+and judged by :class:`dexrl_ros.safety.SafetyJudge` (no ROS). Publishers of the input topics
+are checked (:class:`dexrl_ros.nodes.common.PublisherGuard`): a foreign one is a stop, and no
+reset succeeds while it is there. Live parameter changes may tighten the limits, never loosen
+them below their start-up values (:meth:`dexrl_ros.safety.SafetyLimits.loosened`).
+
+The node spins a wait-set executor (not the events executor the other nodes use): it serves
+timers (heartbeat, watchdog, publisher checks) and services between messages, and its backlog
+is bounded by the subscriptions' depth, so a flood of its inputs cannot silence it
+(docs/faults.md, "Floods").
 """
 
 import sys
@@ -19,22 +29,28 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, SafetyStatus
-from dexrl_ros import safety
+from dexrl_ros import frames, reasons, safety
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
 
 PARAMS = (
     Param("pdc_emergency", 2280.0, "Emergency threshold on any checked finger's pdc [raw counts] "
-          "(the simulated BioTac: baseline 2000 + the task's emergency pressure 280).", 1.0, 4095.0),
-    Param("pressure_fingers", ["index", "middle", "ring", "thumb"], "Fingers whose pdc is checked."),
+          "(the simulated BioTac: baseline 2000 + the task's emergency pressure 280); at most pdc_ceiling.",
+          1.0, 4095.0),
+    Param("pdc_ceiling", 2350.0, "The driver's hard pdc limit: pdc_emergency may never be above it.", 1.0, 4095.0,
+          read_only=True),
+    Param("pressure_fingers", ["index", "middle", "ring", "thumb"], "Fingers whose pdc is checked (non-empty)."),
     Param("workspace_lower", [0.03, -0.03, -0.06], "Workspace box lower corner, palm frame [m].", length=3),
     Param("workspace_upper", [0.17, 0.09, 0.13], "Workspace box upper corner, palm frame [m].", length=3),
-    Param("workspace_fingers", ["index", "middle", "thumb"], "Fingers whose fingertip must stay in the workspace box."),
+    Param("workspace_fingers", ["index", "middle", "thumb"], "Fingers whose fingertip must stay in the workspace box "
+          "(non-empty)."),
     Param("action_lower", [-0.1, -0.1], "Lower bounds of a command's delta [normalised units].", length=2),
     Param("action_upper", [0.1, 0.1], "Upper bounds of a command's delta [normalised units].", length=2),
     Param("stale_timeout", 0.5, "Watchdog: trip when no tactile frame arrived for this long [s, wall clock].", 0.01, 60.0),
@@ -45,33 +61,20 @@ PARAMS = (
     Param("start_stopped", True, "Start latched (reason STARTUP) until the first reset: a monitor restarted "
           "after a crash cannot know whether a stop was latched before.", read_only=True),
     Param("heartbeat_rate", 20.0, "Rate of periodic status messages and watchdog checks [Hz].", 1.0, 1000.0, read_only=True),
-    Param("expected_fingers", 4, "Number of fingers in a tactile frame.", 1, 8, read_only=True),
+    common.PUBLISHER_CHECK_PARAM,
+    Param("sensor_publishers", ["hand_driver"], "Nodes allowed to publish tactile, fingertips and joint_states "
+          "(relative to this node's namespace, or absolute).", read_only=True),
+    Param("command_publishers", ["policy_executor"], "Nodes allowed to publish command.", read_only=True),
 )
 
-
-def tactile_frame(msg: BioTacArray) -> safety.Frame:
-    """BioTacArray -> Frame (no validation beyond shapes; the judge checks values)."""
-    fingers = msg.fingers
-    names = list(msg.finger_names) if len(msg.finger_names) == len(fingers) else [b.finger_name for b in fingers]
-    n = len(fingers)
-    pac = [np.asarray(b.pac, float) for b in fingers]
-    el = [np.asarray(b.electrodes, float) for b in fingers]
-    pac_arr = np.stack(pac) if n and all(p.shape == pac[0].shape for p in pac) else np.full((n, 0), 0.0)
-    el_arr = np.stack(el) if n and all(e.shape == el[0].shape for e in el) else np.full((n, 0), 0.0)
-    return safety.Frame(
-        seq=int(msg.seq),
-        finger_names=names,
-        pdc=np.array([b.pdc for b in fingers], float),
-        tdc=np.array([b.tdc for b in fingers], float),
-        tac=np.array([b.tac for b in fingers], float),
-        pac=pac_arr.reshape(n, -1),
-        electrodes=el_arr.reshape(n, -1),
-    )
+#: sensor inputs: deep enough for lockstep (one frame at a time; the driver re-sends a frame it
+#: got no command for), shallow enough that a flood cannot queue seconds of work ahead of a frame
+QOS_SENSOR_IN = QoSProfile(depth=50, reliability=common.QOS_STREAM.reliability,
+                           durability=common.QOS_STREAM.durability, history=common.QOS_STREAM.history)
 
 
-def tips_frame(msg: FingertipState) -> safety.Frame:
-    tips = np.array([[p.x, p.y, p.z] for p in msg.positions], float).reshape(-1, 3)
-    return safety.Frame(seq=int(msg.seq), tips=tips, tip_names=list(msg.finger_names), finger_names=None)
+def _verdict(exc: frames.FrameError) -> safety.Verdict:
+    return safety.Verdict(exc.reason, exc.signal, exc.value, exc.threshold, exc.text)
 
 
 class SafetyMonitor(Node):
@@ -81,23 +84,31 @@ class SafetyMonitor(Node):
         from dexrl_ros.sim.hand_spec import joint_ranges  # the Allegro joint ranges (no ROS, no physics)
 
         ranges = joint_ranges()
-        self._joint_range = (ranges[:, 0], ranges[:, 1])
+        self.joint_range = (ranges[:, 0], ranges[:, 1])
         try:
-            self.judge = safety.SafetyJudge(self._limits(p, *self._joint_range))
+            self.floor = self._limits(p)  # the start-up limits: live changes may only tighten them
         except ValueError as exc:
             raise common.ParameterError(str(exc)) from None
+        self.judge = safety.SafetyJudge(self._limits(p))
+        self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)
+        self.pairs = frames.FramePairs(capacity=64)  # tactile / fingertip parts waiting for their other half
+        self.status_seq = 0
+        self.judged = -1  # newest frame whose parts have all been judged
+        self.trip_stamp = None  # wall-clock stamp of the latched trip (None: not stopped)
         if p["start_stopped"]:
             self.judge.start_stopped(time.monotonic())
-        common.live_params(self, PARAMS, p, lambda *_: self._update_limits())
-        self._parts = {}  # seq -> set of judged parts
-        self._seq = 0
+        common.live_params(self, PARAMS, p, lambda *_: self._update_limits(), validate=self._validate)
         self.status_pub = self.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, common.TOPIC_DIAGNOSTICS, 10)
-        self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
-        self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, common.QOS_STREAM)
-        self.create_subscription(JointState, common.TOPIC_JOINT_STATES, self._on_joints, common.QOS_STREAM)
-        self.create_subscription(FingertipCommand, common.TOPIC_COMMAND, self._on_command, common.QOS_STREAM)
+        self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, QOS_SENSOR_IN)
+        self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, QOS_SENSOR_IN)
+        self.create_subscription(JointState, common.TOPIC_JOINT_STATES, self._on_joints, QOS_SENSOR_IN)
+        self.create_subscription(FingertipCommand, common.TOPIC_COMMAND, self._on_command, QOS_SENSOR_IN)
         self.create_service(Trigger, common.SRV_SAFETY_RESET, self._on_reset)
+        self.guard = common.PublisherGuard(
+            self, {common.TOPIC_TACTILE: p["sensor_publishers"], common.TOPIC_FINGERTIPS: p["sensor_publishers"],
+                   common.TOPIC_JOINT_STATES: p["sensor_publishers"], common.TOPIC_COMMAND: p["command_publishers"]},
+            self._on_publishers)
         self.create_timer(1.0 / p["heartbeat_rate"], self._on_heartbeat)
         self.create_timer(1.0, self._on_diagnostics)
         self._publish()
@@ -106,10 +117,11 @@ class SafetyMonitor(Node):
             f"{p['workspace_lower']}..{p['workspace_upper']} m, watchdog {p['stale_timeout']} s"
         )
 
-    @staticmethod
-    def _limits(p, jlo, jhi):
+    def _limits(self, p):
+        jlo, jhi = self.joint_range
         return safety.SafetyLimits(
             pdc_emergency=p["pdc_emergency"],
+            pdc_ceiling=p["pdc_ceiling"],
             workspace_lower=tuple(p["workspace_lower"]),
             workspace_upper=tuple(p["workspace_upper"]),
             workspace_fingers=tuple(p["workspace_fingers"]),
@@ -120,49 +132,71 @@ class SafetyMonitor(Node):
             joint_lower=tuple(jlo) if p["check_joint_limits"] else None,
             joint_upper=tuple(jhi) if p["check_joint_limits"] else None,
             joint_margin=p["joint_margin"],
-            expected_fingers=p["expected_fingers"],
         )
 
-    def _update_limits(self):
+    def _validate(self, candidate):
+        """On-set check of a live change: consistent, and nothing looser than at start-up."""
         try:
-            self.judge.limits = self._limits(self.params, *self._joint_range)
-        except ValueError as exc:  # e.g. lower above upper after a live change
-            self.get_logger().error(f"inconsistent limits, stopping: {exc}")
-            self.judge.manual_stop(time.monotonic(), f"inconsistent limits: {exc}")
-            self._publish()
+            limits = self._limits(candidate)
+        except ValueError as exc:
+            return f"refused: {exc}"
+        weaker = limits.loosened(self.floor)
+        return "refused: a live change may only tighten the limits: " + "; ".join(weaker) if weaker else ""
+
+    def _update_limits(self):
+        self.judge.limits = self._limits(self.params)  # validated in _validate
 
     # -- inputs --------------------------------------------------------------------------------
-    def _judge(self, part, build, msg):
-        now = time.monotonic()
-        was_stopped = self.judge.stopped
-        try:
-            frame = build(msg)
-        except Exception as exc:  # malformed message: fail safe
-            self.judge.on_invalid(part, safety.Verdict(safety.OUT_OF_RANGE, part, 0.0, 0.0, f"malformed {part} message: {exc}"), now)
-            self._publish()
+    def _on_publishers(self, topic, ok, text):
+        if not ok:
+            self.get_logger().error(text + ("" if self.params["publisher_check"] == "enforce"
+                                            else " (publisher_check: detect only)"))
+        if self.params["publisher_check"] != "enforce":
             return
-        self.judge.on_frame(frame, now)
-        seq = frame.seq
-        parts = self._parts.setdefault(seq, set())
-        parts.add(part)
-        if len(self._parts) > 64:
-            for old in sorted(self._parts)[:-32]:
-                del self._parts[old]
-        complete = "tactile" in parts and ("tips" in parts or not self.params["require_fingertips"])
+        was = self.judge.stopped
+        v = safety.OK if ok else safety.Verdict(reasons.FOREIGN_PUBLISHER, f"{topic}.publishers", 0.0, 0.0, text)
+        self.judge.set_publishers(topic, v, time.monotonic())
+        if self.judge.stopped and not was:
+            self._publish()
+
+    def _frame_part(self, part, frame, seq):
+        """A converted part of frame ``seq``: judge it; publish when the frame is complete or on a trip."""
+        was_stopped = self.judge.stopped
+        self.judge.on_frame(frame, time.monotonic())
+        complete = part == "tactile" and not self.params["require_fingertips"]
+        if not complete:
+            complete = self.pairs.add(part, seq, True) is not None
         if complete:
-            self._judged = seq
-            self._parts.pop(seq, None)
+            self.judged = seq
         if complete or (self.judge.stopped and not was_stopped):
             self._publish()
 
+    def _invalid(self, part, exc):
+        self.judge.on_invalid(part, _verdict(exc), time.monotonic())
+        if part == "tactile":
+            self.judge.last_frame_time = time.monotonic()  # data is arriving: the stop says why it is bad
+        self._publish()
+
     def _on_tactile(self, msg):
-        self._judge("tactile", tactile_frame, msg)
+        try:
+            t = frames.tactile(msg)
+        except frames.FrameError as exc:
+            return self._invalid("tactile", exc)
+        self._frame_part("tactile", safety.Frame.from_tactile(t), t.seq)
 
     def _on_tips(self, msg):
-        self._judge("tips", tips_frame, msg)
+        try:
+            t = frames.tips(msg)
+        except frames.FrameError as exc:
+            return self._invalid("tips", exc)
+        self._frame_part("tips", safety.Frame.from_tips(t), t.seq)
 
     def _on_joints(self, msg):
-        self._judge("joints", lambda m: safety.Frame(seq=self.judge.judged_seq, joints=np.asarray(m.position, float)), msg)
+        was = self.judge.stopped
+        self.judge.on_frame(safety.Frame(seq=max(self.judged, 0), joints=np.asarray(msg.position, float)),
+                            time.monotonic())
+        if self.judge.stopped and not was:
+            self._publish()
 
     def _on_command(self, msg):
         was = self.judge.stopped
@@ -188,29 +222,25 @@ class SafetyMonitor(Node):
         self._publish()
 
     # -- outputs -------------------------------------------------------------------------------
-    _judged = -1
-
     def _publish(self):
         j = self.judge
-        self._seq += 1
+        self.status_seq += 1
         msg = SafetyStatus()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.seq = self._seq
-        msg.judged_seq = max(self._judged, 0)
+        msg.header.stamp = self.wall.now().to_msg()  # wall clock, also with use_sim_time: the driver ages it
+        msg.seq = self.status_seq
+        msg.judged_seq = max(self.judged, 0)
         msg.stopped = j.stopped
         if j.stopped:
             t = j.trip
             msg.reason, msg.reason_text, msg.signal = t.reason, t.text, t.signal
             msg.value, msg.threshold = float(t.value), float(t.threshold)
-            msg.tripped_at = msg.header.stamp if not self._trip_stamp else self._trip_stamp
-            if self._trip_stamp is None:
-                self._trip_stamp = msg.tripped_at
+            if self.trip_stamp is None:
+                self.trip_stamp = msg.header.stamp
                 self.get_logger().error(f"STOP ({safety.REASON_NAMES[t.reason]}): {t.text}")
+            msg.tripped_at = self.trip_stamp
         else:
-            self._trip_stamp = None
+            self.trip_stamp = None
         self.status_pub.publish(msg)
-
-    _trip_stamp = None
 
     def _on_diagnostics(self):
         j = self.judge
@@ -220,16 +250,22 @@ class SafetyMonitor(Node):
         st.values = [
             KeyValue(key="stopped", value=str(j.stopped)),
             KeyValue(key="reason", value=safety.REASON_NAMES[j.trip.reason] if j.stopped else "none"),
-            KeyValue(key="judged_seq", value=str(self._judged)),
+            KeyValue(key="judged_seq", value=str(self.judged)),
             KeyValue(key="trips", value=str(j.trips)),
         ]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.header.stamp = self.wall.now().to_msg()
         self.diag_pub.publish(arr)
 
 
+def _wait_set_executor():
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
 def main(args=None):
-    return common.run_node(SafetyMonitor, args)
+    return common.run_node(SafetyMonitor, args, executor_factory=_wait_set_executor)
 
 
 if __name__ == "__main__":

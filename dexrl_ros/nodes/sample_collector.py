@@ -90,6 +90,7 @@ class Collector(Node):
                                         clock=self._now_ns if self._sim_time() else time.time_ns,
                                         custom_data={"dexrl.run": run})
         self.cb_ns = 0
+        self.closed = False  # close() ran: record nothing more (run_node spins a little after it)
         self.subs = [
             self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
                                      QOS_LATCHED if is_latched else
@@ -112,6 +113,8 @@ class Collector(Node):
 
     def _make_callback(self, topic):
         def callback(data):
+            if self.closed:
+                return  # a message delivered after close() would open an episode nobody finishes
             t0 = time.perf_counter_ns()
             try:
                 done = self.recorder.on_message(topic, data)
@@ -154,8 +157,12 @@ class Collector(Node):
 
     def close(self):
         rec = getattr(self, "recorder", None)
-        if rec is None:
+        if rec is None or getattr(self, "closed", True):
             return
+        self.closed = True
+        for sub in self.subs:  # no message may reach the recorder after it closed (a .partial was left)
+            self.destroy_subscription(sub)
+        self.subs = []
         io_in_callbacks = rec.episode_io_ns
         try:
             s = rec.close()

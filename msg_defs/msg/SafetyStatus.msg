@@ -12,8 +12,15 @@ uint8 REASON_COMMAND_BOUNDS = 6  # a command outside the action bounds
 uint8 REASON_MANUAL = 7          # stop requested by a user
 uint8 REASON_MONITOR_LOST = 8    # used by the hand driver: no status from the monitor in time
 uint8 REASON_STARTUP = 9         # the monitor (re)started (start_stopped): stopped until the first reset
+uint8 REASON_UNKNOWN_FINGER = 10   # a frame names a finger the hand does not have (or names disagree)
+uint8 REASON_MISSING_FINGER = 11   # a frame lacks one of the hand's fingers
+uint8 REASON_DUPLICATE_FINGER = 12 # a frame names a finger twice
+uint8 REASON_FOREIGN_PUBLISHER = 13  # a publisher on a safety topic that is not the expected node
+uint8 REASON_BAD_STAMP = 14        # used by the hand driver: a status stamp that is zero, old or in the future
+uint8 REASON_BAD_COUNTER = 15      # a frame counter (seq / judged_seq) that cannot be right
+uint8 REASON_DRIVER_LIMIT = 16     # used by the hand driver: its own hard limit (true pressure, workspace)
 
-std_msgs/Header header
+std_msgs/Header header     # stamp: the monitor's wall clock (always, also with use_sim_time)
 uint64 seq                 # counter of status messages
 uint64 judged_seq          # last sensor frame (BioTacArray.seq) the monitor has judged
 bool stopped

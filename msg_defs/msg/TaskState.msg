@@ -15,6 +15,7 @@ uint8 REASON_CONTACT_LOST = 3    # the object is no longer held
 uint8 REASON_TIMEOUT = 4         # episode length reached (truncation, not a terminal state)
 uint8 REASON_SAFETY_STOP = 5     # the safety monitor stopped the hand for another reason
 uint8 REASON_ABORTED = 6         # episode abandoned (node shutdown, reset failure)
+uint8 REASON_BAD_FRAME = 7       # a sensor frame failed the fail-closed checks (dexrl_ros.frames): episode abandoned
 
 std_msgs/Header header
 uint64 seq                 # sensor frame this state was computed from

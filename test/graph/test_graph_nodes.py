@@ -13,6 +13,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from dexrl_msgs.msg import (BioTac, BioTacArray, FingertipCommand, FingertipState, PolicyParams, SafetyStatus,
@@ -90,9 +91,12 @@ def read_log(path):
 def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, ros_env, tmp_path):
     log = tmp_path / "cmd.jsonl"
     client = LockstepClient(probe)
-    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
-    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", dict(KIN, command_log=str(log)))
-    probe.wait_for(lambda: client.status and client.tac, 20, "driver and monitor")
+    # the probe plays the executor: it is the expected command publisher here
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml", {"command_publishers": ["probe"]})
+    start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml",
+          dict(KIN, command_log=str(log), test_hooks=True, command_publishers=["probe"]))
+    fault = probe.node.create_publisher(Float64, "test/fault_pdc_offset", common.QOS_STREAM)
+    probe.wait_for(lambda: client.status and client.tac and fault.get_subscription_count(), 20, "driver and monitor")
     client.pump(0.5)
     first = client.status[0][1]
     assert first.stopped and first.reason == SafetyStatus.REASON_STARTUP, "a monitor starts stopped"
@@ -104,7 +108,7 @@ def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, r
     assert n_before > 20, "lockstep advanced with commands"
     assert not client.status[-1][1].stopped
     t_fault = time.time()
-    set_param(probe, "hand_driver", "fault_pdc_offset", 600.0)  # every pdc reading now > 2280
+    fault.publish(Float64(data=600.0))  # the test hook: every published pdc reading now > 2280
     client.pump(1.0)
     t_bad, first_bad = next((t, m) for t, m in client.tac if max(f.pdc for f in m.fingers) > 2280)
     stopped = [(t, m) for t, m in client.status if m.stopped and t > t_fault]
@@ -119,15 +123,13 @@ def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, r
     assert [e for e in entries if e["seq"] >= first_bad.seq], "the driver kept opening the grip"
     res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
     assert not res.success and "still holds" in res.message
-    set_param(probe, "hand_driver", "fault_pdc_offset", 0.0)
+    fault.publish(Float64(data=0.0))
     client.pump(0.5)
     res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
     assert res.success, res.message
     probe.wait_for(lambda: not client.status[-1][1].stopped, 5, "status cleared")
-    # the driver's own hard limit (2350) tripped too: it holds until the next episode reset
-    assert any("driver hard limit" in (e["blocked"] or "") for e in read_log(log))
-    client.pump(0.3)
-    assert not [e for e in read_log(log) if e["applied"] and e["seq"] > first_bad.seq]
+    # the driver's own hard limit acts on the TRUE pressure: a sensor fault does not trip it
+    assert not any("driver hard limit" in (e["blocked"] or "") for e in read_log(log))
     res = probe.call(ResetEpisode, common.SRV_HAND_RESET, ResetEpisode.Request(episode_id=1, seed=3))
     assert res.success, res.message
     client.pump(0.5)
@@ -156,7 +158,8 @@ def test_stale_sensor_trips_watchdog(procs, probe, ros_env, tmp_path):
     status = probe.subscribe(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
     pub_t = probe.node.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
     pub_f = probe.node.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
-    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml", {"stale_timeout": 0.3})
+    start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml",
+          {"stale_timeout": 0.3, "sensor_publishers": ["probe"]})
     probe.wait_for(lambda: pub_t.get_subscription_count() and pub_f.get_subscription_count() and status, 20, "monitor")
 
     def frames(seqs):
@@ -201,7 +204,8 @@ def test_executor_switches_policy_and_rejects_malformed(procs, probe, ros_env, t
     # realtime (100 Hz): the probe keeps up with it, so "after the switch" by receive time is exact
     # (a lockstep graph outruns a Python probe, whose queue then lags by more than a step)
     start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", dict(KIN, timing_mode="realtime"))
-    ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", {"explore": False})
+    ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml",
+               {"explore": False, "policy_publishers": ["probe"]})
     pub.publish(policy_to_msg(_const_policy([0.0, 0.001], "A")))
     probe.wait_for(lambda: len(states) > 30, 30, "samples under policy A")
     assert {m.policy_id for _, m in states} == {"A"}
@@ -251,7 +255,8 @@ def test_dx_desired_is_a_live_parameter(procs, probe, ros_env, tmp_path):
     start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
     # realtime: the probe keeps up, so the samples it has are the newest (see the policy switch test)
     start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", dict(KIN, timing_mode="realtime"))
-    start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", {"explore": False})
+    start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml",
+          {"explore": False, "policy_publishers": ["probe"]})
     pub.publish(policy_to_msg(_const_policy([0.0, 0.0], "Z")))
     probe.wait_for(lambda: len(states) > 10, 30, "samples")
     assert {m.dx_desired for _, m in states} == {0.0}
@@ -271,7 +276,7 @@ def test_restarted_executor_never_repeats_an_episode_id(procs, probe, ros_env, t
     start(procs, "safety_monitor", ros_env, tmp_path, "safety_monitor.yaml")
     start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml", KIN)
     pub.publish(policy_to_msg(_const_policy([0.0, 0.0], "Z")))
-    params = {"explore": False, "episode_steps": 10, "samples_per_policy": 0}
+    params = {"explore": False, "episode_steps": 10, "samples_per_policy": 0, "policy_publishers": ["probe"]}
     ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", params)
     probe.wait_for(lambda: len({m.episode_id for _, m in states}) >= 3, 30, "three episodes")
     ex.kill()
