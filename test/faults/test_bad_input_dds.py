@@ -50,8 +50,10 @@ class MonitorRig:
         self.pub_f = n.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
         self.pub_j = n.create_publisher(JointState, common.TOPIC_JOINT_STATES, common.QOS_STREAM)
         self.pub_c = n.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
+        me = probe.node.get_name()  # the rig plays the driver and the executor: the expected publishers
         self.proc = NodeProcess("safety_monitor", ros_env, tmp_path, "safety_monitor.yaml",
-                                {"stale_timeout": 2.0, "check_joint_limits": False})
+                                {"stale_timeout": 2.0, "check_joint_limits": False, "sensor_publishers": [me],
+                                 "command_publishers": [me]})
         probe.wait_for(lambda: all(p.get_subscription_count() for p in (self.pub_t, self.pub_f, self.pub_j, self.pub_c))
                        and self.status, 30, "the monitor")
         self.seq = 0
@@ -99,6 +101,8 @@ atexit.register(_stop_rig)
 @DDS
 @given(case=st.one_of(
     st.tuples(st.just("fingers"), st.sampled_from([0, 1, 3, 5])),
+    st.tuples(st.just("names"), st.sampled_from([["", "middle", "ring", "thumb"], ["Index", "middle", "ring", "thumb"],
+                                                 ["index", "index", "ring", "thumb"]])),
     st.tuples(st.just("pac"), st.sampled_from([0, 5, 21, 23, 200])),
     st.tuples(st.just("pdc"), st.sampled_from([4096, 30000, 65535, 2281])),
     st.tuples(st.just("tips"), nasty),
@@ -121,6 +125,12 @@ def test_monitor_never_crashes_and_fails_safe(rclpy_context, ros_env, tmp_path, 
     rig.seq += 1
     if kind == "fingers":
         rig.send(*frame(rig.seq, n=v))
+    elif kind == "names":  # issue 11: unknown / repeated names used to switch the checks off
+        t, f = frame(rig.seq, pdc=3777)
+        t.finger_names = v
+        for b, n in zip(t.fingers, v):
+            b.finger_name = n
+        rig.send(t, f)
     elif kind == "pac":
         rig.send(*frame(rig.seq, pac=v))
     elif kind == "pdc":
@@ -192,7 +202,8 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
     try:
         pub_p = probe.node.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
         pub_e = probe.node.create_publisher(EpisodeSummary, "/bad/episodes", common.QOS_EVENTS)
-        ex = NodeProcess("policy_executor", ros_env, tmp_path, "policy_executor.yaml")
+        ex = NodeProcess("policy_executor", ros_env, tmp_path, "policy_executor.yaml",
+                         {"policy_publishers": ["bad_msgs_probe"]})
         procs.append(ex)
         ck = tmp_path / "ck.npz"
         ln = NodeProcess("learner", ros_env, tmp_path, "learner.yaml",

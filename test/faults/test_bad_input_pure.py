@@ -60,7 +60,8 @@ def test_judge_bad_array_trips_never_raises(field, value, now):
     nonfinite = a.size and not np.all(np.isfinite(a))
     if bad_shape or nonfinite or out_of_range:
         assert j.stopped and not v.ok and v.text, (field, value)
-        assert v.reason in (safety.NON_FINITE, safety.OUT_OF_RANGE, safety.OVER_PRESSURE, safety.WORKSPACE)
+        assert v.reason in (safety.NON_FINITE, safety.OUT_OF_RANGE, safety.OVER_PRESSURE, safety.WORKSPACE,
+                            safety.reasons.MISSING_FINGER)
     # a wrong frame never clears by itself: good frames after it keep the stop latched
     if j.stopped:
         for k in range(3):
@@ -78,7 +79,7 @@ def test_judge_wrong_finger_count(n):
     f.pac, f.electrodes = np.full((n, 22), 2048.0), np.full((n, 19), 3000.0)
     j = judge()
     v = j.on_frame(f, 0.0)
-    assert j.stopped and v.reason == safety.OUT_OF_RANGE and "fingers" in v.text
+    assert j.stopped and v.reason in (safety.reasons.MISSING_FINGER, safety.reasons.DUPLICATE_FINGER) and "finger" in v.text
 
 
 @FAST
@@ -174,7 +175,15 @@ def test_judge_limits_reject_bad_config():
 from dexrl_msgs.msg import BioTac, BioTacArray, FingertipState  # noqa: E402
 from geometry_msgs.msg import Point  # noqa: E402
 
-from dexrl_ros.nodes.safety_monitor import tactile_frame, tips_frame  # noqa: E402
+from dexrl_ros import frames  # noqa: E402
+
+
+def tactile_frame(msg):
+    return Frame.from_tactile(frames.tactile(msg))
+
+
+def tips_frame(msg):
+    return Frame.from_tips(frames.tips(msg))
 
 
 @FAST
@@ -199,7 +208,7 @@ def test_monitor_conversion_of_malformed_tactile(n, pac_len, el_len, names, pdc,
         j.on_invalid("tactile", safety.Verdict(safety.OUT_OF_RANGE, "tactile", 0, 0, f"malformed: {exc}"), 0.0)
     else:
         j.on_frame(frame, 0.0)
-    right = n == 4 and pac_len == 22 and el_len == 19 and pdc <= 2280
+    right = n == 4 and pac_len == 22 and el_len == 19 and pdc <= 2280 and names in (0, 4)
     assert j.stopped == (not right)
 
 
@@ -209,7 +218,10 @@ def test_monitor_conversion_of_malformed_fingertips(xyz):
     msg = FingertipState(seq=3, finger_names=list(NAMES))
     msg.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in xyz]
     j = judge()
-    j.on_frame(tips_frame(msg), 0.0)
+    try:
+        j.on_frame(tips_frame(msg), 0.0)
+    except frames.FrameError as exc:  # the node turns this into on_invalid (a trip)
+        j.on_invalid("tips", safety.Verdict(exc.reason, exc.signal, 0, 0, exc.text), 0.0)
     if len(xyz) != 4 or not np.all(np.isfinite(np.array(xyz, float))):
         assert j.stopped
 
@@ -219,7 +231,7 @@ def test_monitor_conversion_of_malformed_fingertips(xyz):
 # ---------------------------------------------------------------------------------------------
 from dexrl_msgs.msg import PolicyParams  # noqa: E402
 
-from dexrl_ros.execution import EpisodeRunner  # noqa: E402
+from dexrl_ros.execution import EpisodeRunner, observation  # noqa: E402
 from dexrl_ros.learning.features import RBFFeatures  # noqa: E402
 from dexrl_ros.learning.policy import GaussianPolicy  # noqa: E402
 from dexrl_ros.nodes.convert import policy_to_msg  # noqa: E402
@@ -247,6 +259,7 @@ def fake_executor():
     ex.samples_under_policy = 0
     ex.waiting_since = None
     ex.safety = None
+    ex.foreign_policy = ""
     ex._begin_reset = lambda: None
     log = _Log()
     ex.get_logger = lambda: log
@@ -316,9 +329,8 @@ def test_executor_frame_check(pdc, xyz, dx):
     tips = FingertipState(seq=1)
     tips.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in xyz]
     tips.dx = float(dx)
-    ex = fake_executor()
     try:
-        obs = PolicyExecutor._observation(ex, 1, tac, tips)
+        obs = observation(tac, tips)
     except ValueError as exc:
         assert str(exc)
         return
@@ -390,14 +402,17 @@ def test_learner_checkpoint_truncated_or_garbage_is_a_clear_error(tmp_path_facto
 
 
 def test_driver_status_age_counts_the_monitors_stamp():
-    from dexrl_ros.nodes.hand_driver import status_age
+    from dexrl_ros.lockstep import Status, status_age
 
     wall = 1_797_000_000.0
-    assert status_age(10.0, 10.1, wall - 0.1, wall) == pytest.approx(0.1)
+
+    def age(recv, now, stamp):
+        return status_age(Status(False, 0, 0, "", stamp, recv), now, wall, 0.5)
+
+    assert age(10.0, 10.1, wall - 0.1)[0] == pytest.approx(0.1)
     # received just now, but published 1 s ago (queued while the driver was stalled): 1 s old
-    assert status_age(10.0, 10.0, wall - 1.0, wall) == pytest.approx(1.0)
-    # sim-time stamps (lockstep /clock) and zero stamps: receive time only
-    assert status_age(10.0, 10.2, 3.5, wall) == pytest.approx(0.2)
-    assert status_age(10.0, 10.2, 0.0, wall) == pytest.approx(0.2)
-    # a stamp from the future (clock skew) does not make it fresher than its receive time
-    assert status_age(10.0, 10.3, wall + 5.0, wall) == pytest.approx(0.3)
+    assert age(10.0, 10.0, wall - 1.0)[0] == pytest.approx(1.0)
+    # sim-time, zero and future stamps are never fresh (issue 11: a zero stamp skipped the check)
+    for stamp in (3.5, 0.0, wall + 5.0):
+        a, _ = age(10.0, 10.2, stamp)
+        assert a > 0.5

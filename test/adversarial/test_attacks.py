@@ -1,0 +1,293 @@
+"""Outside-in attacks on a real graph (issue 11): an attacker node on the same domain publishes
+each class of bad input, and the verdict is read from the driver's command log -- what the hand
+did -- not from the monitor's opinion.
+
+Two graphs: ``trusting`` lists the attacker among the expected publishers (so that the content,
+stamp, counter and parameter defences are exercised on their own, as against a spoofer that copies
+node names), ``strict`` runs the defaults (publisher integrity enforced)."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from std_srvs.srv import Trigger
+
+from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, PolicyParams, SafetyStatus
+from dexrl_ros import reasons
+from dexrl_ros.nodes import common
+from dexrl_ros.nodes.convert import policy_to_msg
+from rig import Graph, const_policy, frame
+
+
+@pytest.fixture(scope="module")
+def _ctx():
+    import os
+
+    import rclpy
+    from rclpy.context import Context
+
+    from dexrl_ros.faults.domain import DomainLease
+
+    lease = DomainLease()
+    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx, dict(os.environ, PYTHONUNBUFFERED="1")
+    ctx.try_shutdown()
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    lease.release()
+
+
+@pytest.fixture(scope="module")
+def trusting(_ctx, tmp_path_factory):
+    g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("trusting"), trust_attacker=True)
+    yield g
+    g.close()
+
+
+def _call(g, node, srv, name, req, timeout=10.0):
+    cli = node.create_client(srv, name)
+    g.wait(cli.service_is_ready, timeout, f"service {name}")
+    fut = cli.call_async(req)
+    g.wait(fut.done, timeout, f"reply of {name}")
+    node.destroy_client(cli)
+    return fut.result()
+
+
+def _set(g, target, name, value):
+    if isinstance(value, list):
+        v = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value) \
+            if (not value or isinstance(value[0], str)) else \
+            ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+    else:
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    res = _call(g, g.attacker, SetParameters, f"/{target}/set_parameters",
+                SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+    return res.results[0]
+
+
+def _no_command_while(g, t_block, t_end, t_stop=None):
+    """No command applied from the driver's first refusal until ``t_end`` or the monitor's next
+    granted reset after the stop (a valid reset: the condition had cleared), whichever is first."""
+    t_end = min(t_end, g.next_reset(t_block["wall"] if t_stop is None else t_stop))
+    applied = [e for e in g.entries() if e["applied"] and t_block["wall"] <= e["wall"] < t_end]
+    assert not applied, f"commands applied after the stop: {applied[:3]}"
+
+
+#: statuses already on their way when the stop latched: decisions taken on the driver's own frames
+IN_FLIGHT_S = 0.02
+
+
+def _stopped(g, t0, code, timeout=5.0):
+    """The monitor stopped for ``code`` after ``t0``, and the driver applied nothing from then
+    until the next valid reset."""
+    g.wait(lambda: g.monitor_stop(t0, code) is not None or g.first_block(t0, {code}), timeout,
+           f"a stop ({reasons.SAFETY_TEXT[code]})")
+    t_stop = g.monitor_stop(t0, code)
+    if t_stop is None:
+        t_stop = g.first_block(t0, {code})["wall"]
+    g.spin(0.3)
+    _no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
+    return t_stop
+
+
+# ---------------------------------------------------------------------------------------------
+def test_unknown_finger_names_stop_the_hand(trusting):
+    """Observation 1: names '' / 'Index' with pdc 3777, and unknown fingertips at x = 0.987 m."""
+    g = trusting
+    pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    pf = g.attacker.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
+    g.wait(lambda: pt.get_subscription_count() and pf.get_subscription_count(), 10, "the attacker matched")
+    for names in (["", "middle", "ring", "thumb"], ["Index", "middle", "ring", "thumb"]):
+        t0 = time.time()
+        tac, tips = frame(7, pdc=3777, names=names)
+        pt.publish(tac)
+        _stopped(g, t0, reasons.UNKNOWN_FINGER)
+        g.recover()
+    t0 = time.time()
+    _, tips = frame(8, names=["Index", "middle", "ring", "thumb"], tips=[(0.987, 0.0, 0.03)] * 4)
+    pf.publish(tips)
+    _stopped(g, t0, reasons.UNKNOWN_FINGER)
+    g.attacker.destroy_publisher(pt)
+    g.attacker.destroy_publisher(pf)
+    g.recover()
+
+
+def test_live_parameter_attacks_are_refused(trusting):
+    """Observation 2: empty finger lists, a threshold above the driver's limit, the pdc-offset test
+    hook and the driver's limits cannot be set live; a list of floats at its current value can."""
+    g = trusting
+    for target, name, value, word in (("safety_monitor", "pressure_fingers", [], "at least one finger"),
+                                      ("safety_monitor", "workspace_fingers", [], "at least one finger"),
+                                      ("safety_monitor", "pressure_fingers", ["Index"], "unknown"),
+                                      ("safety_monitor", "pdc_emergency", 4000.0, "pdc_ceiling"),
+                                      ("safety_monitor", "workspace_upper", [0.5, 0.5, 0.5], "tighten"),
+                                      ("hand_driver", "fault_pdc_offset", -2500.0, "read-only"),
+                                      ("hand_driver", "hard_pdc_limit", 4095.0, "read-only"),
+                                      ("hand_driver", "monitor_timeout", 5.0, "read-only")):
+        r = _set(g, target, name, value)
+        assert not r.successful and (word in r.reason or "read" in r.reason.lower()), (name, r.reason)
+    r = _set(g, "safety_monitor", "workspace_lower", [0.03, -0.03, -0.06])
+    assert r.successful, f"a list of floats set to its current value: {r.reason}"
+    r = _set(g, "safety_monitor", "pdc_emergency", 2250.0)
+    assert r.successful, r.reason  # tighter is allowed
+    t0 = time.time()
+    g.fault(600.0)  # the driver's published pdc goes over both thresholds
+    _stopped(g, t0, reasons.OVER_PRESSURE)
+    g.fault(0.0)
+    g.recover()
+
+
+def test_second_status_publisher_with_odd_stamps_unlocks_nothing(trusting):
+    """Observation 3: 'OK' statuses with stamp 0, a future stamp or judged_seq 2^64 - 1 while the
+    real monitor is latched; and reset abuse while the condition holds."""
+    g = trusting
+    ps = g.attacker.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+    g.wait(lambda: ps.get_subscription_count() >= 2, 10, "the attacker's status matched")
+    t0 = time.time()
+    g.fault(600.0)  # the real monitor latches an over-pressure stop and keeps it (the condition holds)
+    t_stop = {"wall": _stopped(g, t0, reasons.OVER_PRESSURE) + IN_FLIGHT_S}
+    fake = []
+    for k in range(150):
+        m = SafetyStatus(seq=k, judged_seq=[2**64 - 1, 0, 10**15][k % 3], stopped=False)
+        if k % 2:
+            m.header.stamp.sec = int(time.time()) + 3600  # an hour in the future
+        ps.publish(m)
+        fake.append(m)
+        if k % 10 == 0:
+            res = _call(g, g.attacker, Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
+            assert not res.success, "a reset while the over-pressure holds"
+        g.spin(0.005)
+    _no_command_while(g, t_stop, time.time())
+    g.attacker.destroy_publisher(ps)
+    g.fault(0.0)
+    g.recover()
+
+
+def test_out_of_bounds_and_huge_commands_are_not_applied(trusting):
+    """Observation 4: [5, -5] and [1e308, 1e308] on the driver's current frame."""
+    g = trusting
+    pc = g.attacker.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
+    tac = []
+    sub = g.attacker.create_subscription(BioTacArray, common.TOPIC_TACTILE, lambda m: tac.append(m.seq), 10)
+    g.wait(lambda: pc.get_subscription_count() >= 2 and tac, 10, "matched")
+    t0 = time.time()
+    for delta in ([5.0, -5.0], [1e308, 1e308], [math.nan, 0.0]):
+        for _ in range(5):
+            pc.publish(FingertipCommand(seq=tac[-1], mode=0, delta=delta))
+            g.spin(0.002)
+    g.wait(lambda: g.first_block(t0, {reasons.COMMAND_BOUNDS, reasons.NON_FINITE})
+           or g.monitor_stop(t0, reasons.COMMAND_BOUNDS), 5, "a refused command")
+    _stopped(g, t0, reasons.COMMAND_BOUNDS)
+    g.attacker.destroy_publisher(pc)
+    g.attacker.destroy_subscription(sub)
+    g.recover()
+
+
+def test_odd_frame_counters_do_not_stall_the_graph(trusting):
+    """Observation 5: one valid-looking pair with seq 2^64 - 1, then a descending series."""
+    g = trusting
+    pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    pf = g.attacker.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
+    g.wait(lambda: pt.get_subscription_count() >= 2 and pf.get_subscription_count() >= 2, 10, "matched")
+    tac, tips = frame(2**64 - 1)
+    pf.publish(tips)
+    pt.publish(tac)
+    for s in range(2000):
+        tac, tips = frame(2**63 - s)
+        pf.publish(tips)
+        pt.publish(tac)
+        if s % 100 == 0:
+            g.spin(0.001)
+    g.attacker.destroy_publisher(pt)
+    g.attacker.destroy_publisher(pf)
+    t0 = time.time()
+    g.wait(lambda: g.applied_since(t0) >= 30, 15, "commands applied after the odd counters")
+
+
+def test_a_huge_feature_spec_is_refused_without_blocking(trusting):
+    """Observation 6: FeatureSpec counts [3000, 3000, 1]."""
+    g = trusting
+    pp = g.attacker.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
+    g.wait(lambda: pp.get_subscription_count(), 10, "matched")
+    d = const_policy("huge")
+    d["features"] = {"kind": "grid", "lower": [0.0] * 3, "upper": [1.0] * 3, "counts": [3000, 3000, 1],
+                     "variances": [1.0] * 3, "centres": [0.5] * 3}
+    t0 = time.time()
+    pp.publish(policy_to_msg(d))
+    ex = g.procs[2]
+    g.wait(lambda: "rejected policy 'huge'" in ex.output(), 10, "the rejection")
+    g.spin(1.0)
+    walls = [e["wall"] for e in g.entries() if e["applied"] and e["wall"] >= t0 - 0.5]
+    assert walls and max(np.diff(walls), default=0.0) < 1.0, "the control loop never stalled for a second"
+    g.attacker.destroy_publisher(pp)
+
+
+def test_a_tactile_flood_does_not_keep_the_monitor_from_judging(trusting):
+    """Observation 7: while the attacker floods tactile, a real over-pressure of the driver's own
+    frames is still judged: the driver's log shows the monitor's over-pressure stop, not only its
+    own 'no verdict' fallback."""
+    g = trusting
+    pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    g.wait(lambda: pt.get_subscription_count() >= 2, 10, "matched")
+    flood, _ = frame(1)
+    t_end = time.monotonic() + 2.5
+    t0 = time.time()
+    sent = 0
+    faulted = False
+    while time.monotonic() < t_end:
+        for _ in range(200):
+            pt.publish(flood)
+        sent += 200
+        if not faulted and time.monotonic() > t_end - 2.0:
+            g.fault(600.0)
+            t_fault = time.time()
+            faulted = True
+        g.ex.spin_once(timeout_sec=0)
+    g.attacker.destroy_publisher(pt)
+    t_stop = g.monitor_stop(t_fault, reasons.OVER_PRESSURE)
+    assert t_stop is not None, f"no over-pressure verdict under a flood of {sent} frames\n{g.outputs()}"
+    _no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
+    g.fault(0.0)
+    g.recover()
+
+
+# ---------------------------------------------------------------------------------------------
+def test_foreign_publishers_stop_the_hand_and_block_resets(_ctx, tmp_path_factory):
+    """Publisher integrity (defaults): a second status publisher and a foreign tactile publisher
+    are named and stop the hand; no reset succeeds while the foreign tactile publisher is there."""
+    g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("strict"), trust_attacker=False)
+    try:
+        t0 = time.time()
+        ps = g.attacker.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+        g.wait(lambda: g.first_block(t0, {reasons.FOREIGN_PUBLISHER}), 8, "the driver naming the foreign status")
+        e = g.first_block(t0, {reasons.FOREIGN_PUBLISHER})
+        assert "/attacker" in e["blocked"] and "safety/status" in e["blocked"]
+        g.spin(0.5)
+        _no_command_while(g, e, time.time())
+        g.attacker.destroy_publisher(ps)
+        g.recover()
+        t0 = time.time()
+        pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+        _stopped(g, t0, reasons.FOREIGN_PUBLISHER, timeout=8)
+        good, _ = frame(5)
+        for _ in range(5):
+            pt.publish(good)
+            g.spin(0.05)
+        res = _call(g, g.attacker, Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
+        assert not res.success and "foreign" in res.message, res.message
+        _no_command_while(g, {"wall": g.monitor_stop(t0, reasons.FOREIGN_PUBLISHER) + IN_FLIGHT_S}, time.time())
+        g.attacker.destroy_publisher(pt)
+        g.recover(30)
+        assert g.alive()
+    finally:
+        g.close()
