@@ -7,6 +7,11 @@ Three conditions, each in the same run as a bare one-way DDS latency measured at
           every driver frame while the over-pressure frames are injected
   flood   the graph plus an extra publisher flooding an unrelated topic (bench/flood, 1 KiB
           messages, as fast as it can, to a subscriber in another process)
+  tflood  the graph plus a publisher flooding the monitor's own input, ``tactile``, with valid
+          frames as fast as it can (issue 11, observation 7). With publisher integrity enforced a
+          flooding foreign publisher is itself a stop; to measure how fast a REAL over-pressure
+          still stops the hand under the flood, the monitor runs with ``publisher_check:=detect``
+          in every condition (the bench's own injected frames come from a foreign node too)
 
 E-stop latency = SafetyStatus.tripped_at minus the header stamp of the injected over-pressure
 tactile frame (both wall clock, same machine), as in bench_graph.latencies(). After each trip the
@@ -36,7 +41,8 @@ sys.path.insert(0, str(ROOT))
 
 
 def flood_publisher(size):
-    """Sub-process: publish bench/flood as fast as possible until killed; prints its rate."""
+    """Sub-process: publish bench/flood (size > 0) or valid tactile frames (size 0) as fast as
+    possible until killed; prints its rate."""
     import rclpy
     from rclpy.node import Node
     from std_msgs.msg import UInt8MultiArray
@@ -45,8 +51,22 @@ def flood_publisher(size):
 
     rclpy.init()
     node = Node("flood_publisher")
-    pub = node.create_publisher(UInt8MultiArray, "bench/flood", common.QOS_STREAM)
-    msg = UInt8MultiArray(data=bytes(size))
+    if size > 0:
+        pub = node.create_publisher(UInt8MultiArray, "bench/flood", common.QOS_STREAM)
+        msg = UInt8MultiArray(data=bytes(size))
+    else:
+        from dexrl_msgs.msg import BioTac, BioTacArray
+
+        pub = node.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+        names = ["index", "middle", "ring", "thumb"]
+        msg = BioTacArray(seq=1, finger_names=names)  # an old seq: judged, never completes a frame
+        fingers = []
+        for name in names:
+            bt = BioTac(finger_name=name, pdc=2100, tdc=2500, tac=2048)
+            bt.pac = np.full(22, 2048, np.uint16)
+            bt.electrodes = np.full(19, 3000, np.uint16)
+            fingers.append(bt)
+        msg.fingers = fingers
     n, t0 = 0, time.monotonic()
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
@@ -232,7 +252,7 @@ def main():
     ap.add_argument("--rate", type=float, default=5.0, help="injected over-pressure frames per second")
     ap.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
     ap.add_argument("--flood-size", type=int, default=1024)
-    ap.add_argument("--conditions", default="idle,graph,flood")
+    ap.add_argument("--conditions", default="idle,graph,flood,tflood")
     args = ap.parse_args()
     import rclpy
     from rclpy.node import Node
@@ -249,10 +269,10 @@ def main():
     conds = args.conditions.split(",")
     graph, flood = [], []
     try:
-        monitor = _node("safety_monitor", env, log_dir, {"stale_timeout": 5.0})
+        monitor = _node("safety_monitor", env, log_dir, {"stale_timeout": 5.0, "publisher_check": "detect"})
         graph.append(monitor)
         for cond in conds:
-            if cond in ("graph", "flood") and len(graph) == 1:
+            if cond in ("graph", "flood", "tflood") and len(graph) == 1:
                 graph += [
                     _node("hand_driver", env, log_dir, {"backend": args.backend}),
                     _node("sample_collector", env, log_dir, {"output_dir": f"{log_dir}/bags"}),
@@ -266,6 +286,16 @@ def main():
                          _proc([sys.executable, __file__, "--flood-publisher", str(args.flood_size)], env,
                                f"{log_dir}/flood_pub.log")]
                 time.sleep(3.0)
+            if cond == "tflood":
+                if flood:
+                    outs = _stop(flood, signal.SIGTERM)
+                    for name, o in zip(("flood_subscriber", "flood_publisher"), outs):
+                        try:
+                            results.setdefault("flood", {})[name] = json.loads((o or "").strip().splitlines()[-1])
+                        except (ValueError, IndexError):
+                            pass
+                flood = [_proc([sys.executable, __file__, "--flood-publisher", "0"], env, f"{log_dir}/tflood_pub.log")]
+                time.sleep(3.0)
             estop, oneway, sps = measure(node, args.trials, args.rate, cond != "idle", log_dir, env)
             results[cond] = {"estop_ms": _fig(estop), "dds_oneway_ms": _fig(oneway), "graph_samples_per_s": round(sps, 1)}
             print(f"{cond:>6}: e-stop latency median {results[cond]['estop_ms']['median']} ms, p99 "
@@ -274,12 +304,14 @@ def main():
                   f"graph {sps:.0f} samples/s", flush=True)
         if flood:
             outs = _stop(flood, signal.SIGTERM)
-            for name, o in zip(("flood_subscriber", "flood_publisher"), outs):
+            key = "tflood" if "tflood" in conds else "flood"
+            names = ("flood_publisher",) if key == "tflood" else ("flood_subscriber", "flood_publisher")
+            for name, o in zip(names, outs):
                 try:
-                    results.setdefault("flood", {})[name] = json.loads((o or "").strip().splitlines()[-1])
+                    results.setdefault(key, {})[name] = json.loads((o or "").strip().splitlines()[-1])
                 except (ValueError, IndexError):
                     pass
-            print(f" flood: {results['flood'].get('flood_publisher')} -> {results['flood'].get('flood_subscriber')}")
+            print(f" {key}: publisher {results.get(key, {}).get('flood_publisher')}")
     finally:
         node.destroy_node()
         rclpy.shutdown()
