@@ -132,7 +132,9 @@ def test_replay_over_pressure_episode_trips_safety_monitor(rclpy_context, ros_en
     monitor = subprocess.Popen([str(ROOT / ".venv/bin/safety_monitor"), "--ros-args", "--params-file",
                                 str(ROOT / "config/safety_monitor.yaml"), "-p", "check_joint_limits:=false",
                                 # not latched at start-up: the first stop must be the replayed over-pressure
-                                "-p", "start_stopped:=false"],
+                                "-p", "start_stopped:=false",
+                                # bag_replay plays the driver's topics: it is the expected publisher here
+                                "-p", "sensor_publishers:=[bag_replay]"],
                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     replay = None
     try:
