@@ -14,7 +14,9 @@ positions, joint positions) and every command, and trips a **latched** stop on t
 - stale: no sensor frame for ``stale_timeout`` seconds (checked by :meth:`check_stale`),
 - command bounds: a command component outside the action bounds,
 - foreign publisher: the node reports a publisher on a safety topic that is not the expected
-  node (:meth:`set_publishers`; :mod:`dexrl_ros.integrity` decides).
+  node (:meth:`set_publishers`; :mod:`dexrl_ros.integrity` decides),
+- input flood / input lost: an input topic arrives faster than ``max_input_rate``, or DDS lost
+  messages of it before the node could take them (:class:`InputWatch`, :meth:`set_input`).
 
 The stop stays latched until :meth:`reset` is called *and* the newest frame passes every check
 (and is fresh) *and* no foreign publisher is present. Every verdict says which signal tripped,
@@ -24,20 +26,25 @@ would weaken the limits below their floors (docs/graph.md, "Fail-closed rules").
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from dexrl_ros import frames, reasons
-from dexrl_ros.reasons import (BAD_COUNTER, COMMAND_BOUNDS, FOREIGN_PUBLISHER, MANUAL, NON_FINITE, NONE,  # noqa: F401
-                               OUT_OF_RANGE, OVER_PRESSURE, STALE, STARTUP, WORKSPACE)
+from dexrl_ros.reasons import (BAD_COUNTER, COMMAND_BOUNDS, FOREIGN_PUBLISHER, INPUT_FLOOD, INPUT_LOST,  # noqa: F401
+                               MANUAL, NON_FINITE, NONE, OUT_OF_RANGE, OVER_PRESSURE, STALE, STARTUP, WORKSPACE)
 
 REASON_NAMES = reasons.SAFETY_TEXT
 FINGERS = frames.FINGERS
 ADC_MAX = frames.ADC_MAX
 PAC_LEN = frames.PAC_LEN
 ELECTRODES_LEN = frames.ELECTRODES_LEN
+#: the highest max_input_rate a monitor may start with [msg/s]: about what a Python node takes of
+#: a repeated tactile frame (docs/faults.md, "Floods"); above it the rate rule would never fire
+#: before the input queue overflows (INPUT_LOST covers that, whatever the rate)
+MAX_INPUT_RATE_CEILING = 10000.0
 
 
 @dataclass
@@ -115,6 +122,8 @@ class SafetyLimits:
     joint_margin: float = 0.05
     #: the driver's hard pdc limit: the monitor's threshold may never be above it
     pdc_ceiling: float = 2350.0
+    #: messages per second on any one input topic above which the input is a flood (InputWatch)
+    max_input_rate: float = 2500.0
 
     def __post_init__(self):
         lo, hi = np.asarray(self.workspace_lower, float), np.asarray(self.workspace_upper, float)
@@ -130,6 +139,8 @@ class SafetyLimits:
                              "(at or below the driver's hard limit, pdc_ceiling)")
         if self.stale_timeout <= 0:
             raise ValueError(f"stale_timeout {self.stale_timeout} must be positive")
+        if not (0 < self.max_input_rate <= MAX_INPUT_RATE_CEILING):
+            raise ValueError(f"max_input_rate {self.max_input_rate} must be in (0, {MAX_INPUT_RATE_CEILING:g}] msg/s")
         self.workspace_fingers = _finger_list(self.workspace_fingers, "workspace_fingers")
         self.pressure_fingers = _finger_list(self.pressure_fingers, "pressure_fingers")
 
@@ -153,11 +164,99 @@ class SafetyLimits:
                        f"{list(floor.action_lower)}..{list(floor.action_upper)}")
         if self.stale_timeout > floor.stale_timeout:
             out.append(f"stale_timeout {self.stale_timeout:g} s longer than its start-up value {floor.stale_timeout:g} s")
+        if self.max_input_rate > floor.max_input_rate:
+            out.append(f"max_input_rate {self.max_input_rate:g} msg/s above its start-up value {floor.max_input_rate:g}")
         if floor.joint_lower is not None and self.joint_lower is None:
             out.append("joint-limit checks switched off (on at start-up)")
         if floor.joint_lower is not None and self.joint_lower is not None and self.joint_margin > floor.joint_margin:
             out.append(f"joint_margin {self.joint_margin:g} above its start-up value {floor.joint_margin:g}")
         return out
+
+
+class InputWatch:
+    """Arrivals on one input topic: the messages a node took plus those DDS reported lost before
+    they could be taken (the ``message_lost`` event: the reader's queue overflowed).
+
+    Two rules, each a stop with its own reason, each holding for ``hold`` seconds after the last
+    time it was seen (a reset is refused meanwhile):
+
+    - INPUT_FLOOD: more than ``max_rate * window`` arrivals within the last ``window`` seconds: no
+      hand publishes a topic that fast (the driver sends one message per topic and control period,
+      at most 1 kHz, plus a re-send every ``idle_republish``), so the input is implausible;
+    - INPUT_LOST: any message lost: the node cannot vouch that it judged every frame.
+
+    Memory is bounded: one counter per ``window / buckets`` seconds."""
+
+    def __init__(self, topic: str, max_rate: float, window: float = 0.25, hold: float = 1.0, buckets: int = 10):
+        if not (max_rate > 0 and window > 0 and hold >= 0 and buckets >= 1):
+            raise ValueError("max_rate and window must be positive, hold non-negative, buckets at least 1")
+        self.topic, self.max_rate, self.window, self.hold = topic, float(max_rate), float(window), float(hold)
+        self._nb = int(buckets)
+        self._width = self.window / self._nb
+        self._counts = collections.deque()  # [bucket index, arrivals], at most `buckets` of them
+        self._sum = 0  # arrivals in self._counts
+        self.taken_total = 0
+        self.lost_total = 0
+        self.peak_rate = 0.0  # the highest rate of the current flood (for the text)
+        self._flood_at = -math.inf
+        self._lost_at = -math.inf
+        self._lost_recent = 0  # lost within the current hold
+
+    def _expire(self, bucket: int):
+        first = bucket - self._nb + 1
+        while self._counts and self._counts[0][0] < first:
+            self._sum -= self._counts.popleft()[1]
+
+    def _add(self, now: float, n: int):
+        b = int(now // self._width)
+        self._expire(b)
+        if self._counts and self._counts[-1][0] == b:
+            self._counts[-1][1] += n
+        else:
+            self._counts.append([b, n])
+        self._sum += n
+
+    def rate(self, now: float) -> float:
+        """Arrivals per second over the last ``window`` (its oldest bucket may be partly older)."""
+        self._expire(int(now // self._width))
+        return self._sum / self.window
+
+    def taken(self, now: float, n: int = 1) -> bool:
+        """``n`` messages taken at ``now``; True when this starts a flood (once per flood)."""
+        self.taken_total += n
+        self._add(now, n)
+        return self._check_rate(now)
+
+    def lost(self, now: float, n: int) -> bool:
+        """DDS reports ``n`` messages lost (``n`` <= 0 is ignored); True (each time) when any were."""
+        if n <= 0:
+            return False
+        self.lost_total += n
+        self._lost_recent = (self._lost_recent if now - self._lost_at <= self.hold else 0) + int(n)
+        self._lost_at = now
+        self._add(now, n)
+        self._check_rate(now)
+        return True
+
+    def _check_rate(self, now: float) -> bool:
+        if self._sum <= self.max_rate * self.window:
+            return False
+        r = self._sum / self.window
+        new = now - self._flood_at > self.hold
+        self.peak_rate = r if new else max(self.peak_rate, r)
+        self._flood_at = now
+        return new
+
+    def verdict(self, now: float) -> "Verdict":
+        if now - self._flood_at <= self.hold:
+            return Verdict(INPUT_FLOOD, f"{self.topic}.rate", self.peak_rate, self.max_rate,
+                           f"input flood on {self.topic}: {self.peak_rate:.0f} msg/s, above max_input_rate "
+                           f"{self.max_rate:.0f} msg/s (no hand publishes that fast)")
+        if now - self._lost_at <= self.hold:
+            return Verdict(INPUT_LOST, f"{self.topic}.lost", float(self._lost_recent), 0.0,
+                           f"{self._lost_recent} {self.topic} message(s) lost before they were judged (the input "
+                           f"queue overflowed: a flood at {self.rate(now):.0f} msg/s, or a node starved of CPU)")
+        return OK
 
 
 @dataclass
@@ -172,6 +271,10 @@ class SafetyJudge:
     #: needs all of them ok
     part_verdicts: dict = field(default_factory=dict)
     trips: int = 0
+    #: verdicts of recently checked frame contents, by the caller's key (see :meth:`on_frame`):
+    #: key -> (the limits they were checked against, verdict); bounded
+    _memo: collections.OrderedDict = field(default_factory=collections.OrderedDict, repr=False)
+    MEMO_CAPACITY = 16
 
     # -- checks (pure) -------------------------------------------------------------------------
     def check_frame(self, f: Frame) -> Verdict:
@@ -282,9 +385,29 @@ class SafetyJudge:
             self.tripped_at = now
             self.trips += 1
 
-    def on_frame(self, f: Frame, now: float) -> Verdict:
-        """Judge a frame received at wall time ``now``; latch a stop on any problem."""
+    def _checked(self, f: Frame, key) -> Verdict:
+        if key is None:
+            return self.check_frame(f)
+        hit = self._memo.get(key)
+        if hit is not None and hit[0] is self.limits:
+            self._memo.move_to_end(key)
+            return hit[1]
         v = self.check_frame(f)
+        self._memo[key] = (self.limits, v)
+        self._memo.move_to_end(key)
+        while len(self._memo) > self.MEMO_CAPACITY:
+            self._memo.popitem(last=False)
+        return v
+
+    def on_frame(self, f: Frame, now: float, key=None) -> Verdict:
+        """Judge a frame received at wall time ``now``; latch a stop on any problem.
+
+        ``key`` (optional) names the frame's content apart from its seq: frames given the same key
+        must have the same arrays and names. The verdict of a key already checked against the
+        current limits object is reused (the safety monitor's memo of a repeated tactile frame,
+        :mod:`dexrl_ros.cdr_peek`); everything else -- part verdicts, watchdog, latching -- is
+        done for every frame."""
+        v = self._checked(f, key)
         for part, present in (("tactile", f.pdc is not None), ("tips", f.tips is not None), ("joints", f.joints is not None)):
             if present:
                 self.part_verdicts[part] = v if not v.ok else OK
@@ -310,6 +433,13 @@ class SafetyJudge:
         """The publisher check of ``topic`` (:class:`dexrl_ros.integrity.PublisherCheck`): a
         foreign publisher latches a stop and keeps any reset refused while it is there."""
         self.part_verdicts[f"publishers:{topic}"] = v
+        if not v.ok:
+            self._latch(v, now)
+
+    def set_input(self, topic: str, v: Verdict, now: float):
+        """The input check of ``topic`` (:class:`InputWatch`): a flood or lost messages latch a stop
+        and keep any reset refused while the verdict is bad."""
+        self.part_verdicts[f"input:{topic}"] = v
         if not v.ok:
             self._latch(v, now)
 
