@@ -18,6 +18,8 @@
     require_fingertips: true
     start_stopped: true              # a (re)started monitor stays stopped until the first reset
     heartbeat_rate: 20.0             # [Hz]
+    max_input_rate: 2500.0           # [msg/s] on any one input topic, above it: INPUT_FLOOD (live: only lower)
+    input_check: enforce             # enforce | detect: an input flood or lost input messages are a stop
     publisher_check: enforce         # enforce | detect: a foreign publisher on an input topic is a stop
     sensor_publishers: [hand_driver]      # the only node that may publish tactile, fingertips, joint_states
     command_publishers: [policy_executor] # the only node that may publish command

@@ -18,10 +18,19 @@ are checked (:class:`dexrl_ros.nodes.common.PublisherGuard`): a foreign one is a
 reset succeeds while it is there. Live parameter changes may tighten the limits, never loosen
 them below their start-up values (:meth:`dexrl_ros.safety.SafetyLimits.loosened`).
 
-The node spins a wait-set executor (not the events executor the other nodes use): it serves
-timers (heartbeat, watchdog, publisher checks) and services between messages, and its backlog
-is bounded by the subscriptions' depth, so a flood of its inputs cannot silence it
-(docs/faults.md, "Floods").
+Floods (docs/faults.md, "Floods"). The node spins a wait-set executor (not the events executor
+the other nodes use): it serves timers (heartbeat, watchdog, publisher checks) and services
+between messages, and its backlog is bounded by the subscriptions' depth, so a flood of its
+inputs cannot silence it. Each input is watched (:class:`dexrl_ros.safety.InputWatch`): more
+than ``max_input_rate`` messages per second on one topic is a stop (INPUT_FLOOD), and so is any
+message DDS reports lost before the monitor took it (INPUT_LOST: its 50-deep queue overflowed,
+so it cannot vouch that it judged every frame); no reset succeeds while either lasts. To keep up
+as long as it can, a callback takes the further queued messages of its subscription itself
+(up to :data:`DRAIN_MAX` or :data:`DRAIN_BUDGET_S`, then timers and services get their turn),
+and ``tactile`` is taken raw: its size is checked before it is decoded, and the converter's
+result is memoised by the message's bytes apart from stamp and seq (:mod:`dexrl_ros.cdr_peek`,
+a pre-filter only: every message is still judged), so a flood that repeats one frame costs a
+look-up per message instead of a decode.
 """
 
 import sys
@@ -30,13 +39,15 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, SafetyStatus
-from dexrl_ros import frames, reasons, safety
+from dexrl_ros import cdr_peek, frames, reasons, safety
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
 
@@ -60,6 +71,12 @@ PARAMS = (
           read_only=True),
     Param("start_stopped", True, "Start latched (reason STARTUP) until the first reset: a monitor restarted "
           "after a crash cannot know whether a stop was latched before.", read_only=True),
+    Param("max_input_rate", 2500.0, "Input flood threshold: more messages per second than this on any one input "
+          "topic is a stop (INPUT_FLOOD). The driver publishes each topic once per control period (at most 1 kHz); "
+          "live changes may only lower it.", 1.0, safety.MAX_INPUT_RATE_CEILING),
+    Param("input_check", "enforce", "What an input flood or lost input messages do: enforce (a stop; no reset while "
+          "it lasts) or detect (logged only: benchmarks). Never settable live.", choices=("enforce", "detect"),
+          read_only=True),
     Param("heartbeat_rate", 20.0, "Rate of periodic status messages and watchdog checks [Hz].", 1.0, 1000.0, read_only=True),
     common.PUBLISHER_CHECK_PARAM,
     Param("sensor_publishers", ["hand_driver"], "Nodes allowed to publish tactile, fingertips and joint_states "
@@ -71,6 +88,12 @@ PARAMS = (
 #: got no command for), shallow enough that a flood cannot queue seconds of work ahead of a frame
 QOS_SENSOR_IN = QoSProfile(depth=50, reliability=common.QOS_STREAM.reliability,
                            durability=common.QOS_STREAM.durability, history=common.QOS_STREAM.history)
+#: inputs, in the order they are watched
+INPUTS = (common.TOPIC_TACTILE, common.TOPIC_FINGERTIPS, common.TOPIC_JOINT_STATES, common.TOPIC_COMMAND)
+#: a callback takes at most this many queued messages of its subscription in one go ...
+DRAIN_MAX = 50
+#: ... and for at most this long [s], then the executor serves timers, services, other topics
+DRAIN_BUDGET_S = 0.005
 
 
 def _verdict(exc: frames.FrameError) -> safety.Verdict:
@@ -100,10 +123,13 @@ class SafetyMonitor(Node):
         common.live_params(self, PARAMS, p, lambda *_: self._update_limits(), validate=self._validate)
         self.status_pub = self.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, common.TOPIC_DIAGNOSTICS, 10)
-        self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, QOS_SENSOR_IN)
-        self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, QOS_SENSOR_IN)
-        self.create_subscription(JointState, common.TOPIC_JOINT_STATES, self._on_joints, QOS_SENSOR_IN)
-        self.create_subscription(FingertipCommand, common.TOPIC_COMMAND, self._on_command, QOS_SENSOR_IN)
+        self.inputs = {t: safety.InputWatch(t, p["max_input_rate"]) for t in INPUTS}
+        self._input_reason = {}  # topic -> reason code of its newest input verdict (for the log)
+        self.memo = cdr_peek.ConvertMemo(capacity=16)  # the converter's results of recent tactile bytes
+        self._input(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, raw=True)
+        self._input(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips)
+        self._input(JointState, common.TOPIC_JOINT_STATES, self._on_joints)
+        self._input(FingertipCommand, common.TOPIC_COMMAND, self._on_command)
         self.create_service(Trigger, common.SRV_SAFETY_RESET, self._on_reset)
         self.guard = common.PublisherGuard(
             self, {common.TOPIC_TACTILE: p["sensor_publishers"], common.TOPIC_FINGERTIPS: p["sensor_publishers"],
@@ -132,6 +158,7 @@ class SafetyMonitor(Node):
             joint_lower=tuple(jlo) if p["check_joint_limits"] else None,
             joint_upper=tuple(jhi) if p["check_joint_limits"] else None,
             joint_margin=p["joint_margin"],
+            max_input_rate=p["max_input_rate"],
         )
 
     def _validate(self, candidate):
@@ -145,6 +172,8 @@ class SafetyMonitor(Node):
 
     def _update_limits(self):
         self.judge.limits = self._limits(self.params)  # validated in _validate
+        for watch in self.inputs.values():
+            watch.max_rate = self.judge.limits.max_input_rate
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_publishers(self, topic, ok, text):
@@ -159,10 +188,10 @@ class SafetyMonitor(Node):
         if self.judge.stopped and not was:
             self._publish()
 
-    def _frame_part(self, part, frame, seq):
+    def _frame_part(self, part, frame, seq, key=None):
         """A converted part of frame ``seq``: judge it; publish when the frame is complete or on a trip."""
         was_stopped = self.judge.stopped
-        self.judge.on_frame(frame, time.monotonic())
+        self.judge.on_frame(frame, time.monotonic(), key=key)
         complete = part == "tactile" and not self.params["require_fingertips"]
         if not complete:
             complete = self.pairs.add(part, seq, True) is not None
@@ -177,12 +206,78 @@ class SafetyMonitor(Node):
             self.judge.last_frame_time = time.monotonic()  # data is arriving: the stop says why it is bad
         self._publish()
 
-    def _on_tactile(self, msg):
-        try:
-            t = frames.tactile(msg)
-        except frames.FrameError as exc:
-            return self._invalid("tactile", exc)
-        self._frame_part("tactile", safety.Frame.from_tactile(t), t.seq)
+    def _input(self, msg_type, topic, on_msg, raw=False):
+        """Subscribe ``topic``, watched (rate, lost messages); a callback drains the queue."""
+        watch = self.inputs[topic]
+        box = []
+
+        def on_lost(info):
+            watch.lost(time.monotonic(), int(info.total_count_change))
+            self._input_verdict(topic)
+
+        def callback(msg):
+            sub = box[0]
+            end = time.monotonic() + DRAIN_BUDGET_S
+            for _ in range(DRAIN_MAX):
+                now = time.monotonic()
+                if watch.taken(now):
+                    self._input_verdict(topic)
+                on_msg(msg)
+                if now > end:
+                    return
+                try:
+                    with sub.handle:  # what the executor does; taking here saves its wait-set round
+                        got = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception:  # the subscription is being destroyed
+                    return
+                if got is None:
+                    return
+                msg = got[0]
+
+        box.append(self.create_subscription(msg_type, topic, callback, QOS_SENSOR_IN, raw=raw,
+                                            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost)))
+
+    def _input_verdict(self, topic):
+        now = time.monotonic()
+        v = self.inputs[topic].verdict(now)
+        enforce = self.params["input_check"] == "enforce"
+        if v.reason != self._input_reason.get(topic, reasons.NONE):  # log each change once
+            self._input_reason[topic] = v.reason
+            if v.ok:
+                self.get_logger().info(f"{topic}: input rate and losses normal again")
+            else:
+                self.get_logger().error(v.text + ("" if enforce else " (input_check: detect only)"))
+        if not enforce:
+            return
+        was = self.judge.stopped
+        self.judge.set_input(topic, v, now)
+        if self.judge.stopped and not was:
+            self._publish()
+
+    def _on_tactile(self, raw):
+        """A serialised BioTacArray: size checked, then converted (memoised by its bytes apart from
+        stamp and seq, :mod:`dexrl_ros.cdr_peek`) and judged."""
+        if len(raw) > cdr_peek.MAX_TACTILE_BYTES:
+            return self._invalid("tactile", frames.FrameError(
+                reasons.OUT_OF_RANGE, "tactile.size", f"tactile message of {len(raw)} bytes, above "
+                f"{cdr_peek.MAX_TACTILE_BYTES} (no hand's frame is that large): not decoded",
+                len(raw), cdr_peek.MAX_TACTILE_BYTES))
+        pk = cdr_peek.peek_tactile(raw)
+        t = self.memo.get(pk.key) if pk is not None else None
+        if t is None:
+            try:
+                t = frames.tactile(deserialize_message(raw, BioTacArray))
+            except frames.FrameError as exc:
+                t = exc
+            except Exception as exc:  # bytes that do not decode as a BioTacArray
+                t = frames.FrameError(reasons.OUT_OF_RANGE, "tactile", f"tactile message does not decode: {exc}")
+            if pk is not None:
+                self.memo.put(pk.key, t)
+        if isinstance(t, frames.FrameError):
+            return self._invalid("tactile", t)
+        f = safety.Frame.from_tactile(t)
+        f.seq = t.seq if pk is None else pk.seq  # a memo hit: this message's own seq
+        self._frame_part("tactile", f, f.seq, key=None if pk is None else pk.key)
 
     def _on_tips(self, msg):
         try:
@@ -215,6 +310,8 @@ class SafetyMonitor(Node):
         return response
 
     def _on_heartbeat(self):
+        for topic in INPUTS:  # also clears an input verdict once its hold has passed
+            self._input_verdict(topic)
         was = self.judge.stopped
         self.judge.check_stale(time.monotonic())
         if self.judge.stopped and not was:
@@ -252,7 +349,11 @@ class SafetyMonitor(Node):
             KeyValue(key="reason", value=safety.REASON_NAMES[j.trip.reason] if j.stopped else "none"),
             KeyValue(key="judged_seq", value=str(self.judged)),
             KeyValue(key="trips", value=str(j.trips)),
+            KeyValue(key="tactile_memo_hits", value=str(self.memo.hits)),
         ]
+        for topic, w in self.inputs.items():
+            st.values += [KeyValue(key=f"{topic}.taken", value=str(w.taken_total)),
+                          KeyValue(key=f"{topic}.lost", value=str(w.lost_total))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.wall.now().to_msg()
         self.diag_pub.publish(arr)
