@@ -51,7 +51,7 @@ def frame(seq, pdc=2100, names=NAMES, tips=None):
 
 
 class Graph:
-    def __init__(self, ctx, env, tmp, trust_attacker: bool):
+    def __init__(self, ctx, env, tmp, trust_attacker: bool, monitor_params=None):
         self.tmp = Path(tmp)
         self.log_path = self.tmp / "command_log.jsonl"
         extra = ["attacker"] if trust_attacker else []
@@ -63,7 +63,7 @@ class Graph:
         self.procs = [
             NodeProcess("safety_monitor", env, tmp, "safety_monitor.yaml",
                         {"check_joint_limits": False, "sensor_publishers": ["hand_driver"] + extra,
-                         "command_publishers": ["policy_executor"] + extra}),
+                         "command_publishers": ["policy_executor"] + extra, **(monitor_params or {})}),
             NodeProcess("hand_driver", env, tmp, "hand_driver.yaml",
                         {"backend": "kinematic", "command_log": str(self.log_path), "test_hooks": True, "seed": 3,
                          "status_publishers": ["safety_monitor"] + extra,
