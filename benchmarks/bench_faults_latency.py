@@ -1,25 +1,43 @@
-"""E-stop latency of the safety monitor under load (issue 7 item 3; not a test).
+"""E-stop latency of the safety monitor under load (issue 7 item 3, issue 11 floods; not a test).
 
-Three conditions, each in the same run as a bare one-way DDS latency measured at the same rate:
+Conditions, each in the same run as a bare one-way DDS latency measured at the same time:
 
   idle    the safety monitor alone (as benchmarks/bench_graph.py measures it)
   graph   the whole graph running at full lockstep speed (MuJoCo by default): the monitor judges
           every driver frame while the over-pressure frames are injected
   flood   the graph plus an extra publisher flooding an unrelated topic (bench/flood, 1 KiB
           messages, as fast as it can, to a subscriber in another process)
-  tflood  the graph plus a publisher flooding the monitor's own input, ``tactile``, with valid
-          frames as fast as it can (issue 11, observation 7). With publisher integrity enforced a
-          flooding foreign publisher is itself a stop; to measure how fast a REAL over-pressure
-          still stops the hand under the flood, the monitor runs with ``publisher_check:=detect``
-          in every condition (the bench's own injected frames come from a foreign node too)
 
-E-stop latency = SafetyStatus.tripped_at minus the header stamp of the injected over-pressure
-tactile frame (both wall clock, same machine), as in bench_graph.latencies(). After each trip the
-graph clears the stop itself (the executor resets the hand and the monitor); without a graph the
-bench resets it.
+In these three the bench injects over-pressure tactile frames from its own node; e-stop latency =
+SafetyStatus.tripped_at minus the injected frame's header stamp (both wall clock, same machine),
+as in bench_graph.latencies(), and the monitor runs with ``publisher_check:=detect`` (the
+injected frames come from a foreign node). After each trip the graph clears the stop itself
+(the executor resets the hand and the monitor); without a graph the bench resets it.
+
+The flood conditions of issue 11 use a REAL over-pressure of the driver's own frames instead
+(its test hook ``test/fault_pdc_offset`` raises the published pdc by 600 counts; its own hard
+limit, on the true pressure, stays quiet), each on a fresh graph with the driver's command log:
+
+  hook            no flood: the baseline of this method
+  tflood_detect   a publisher floods ``tactile`` with valid frames as fast as it can, all the
+                  time; the monitor runs with ``publisher_check:=detect input_check:=detect``, so
+                  the flood itself is no stop and the over-pressure must stop the hand
+  tflood_enforce  the defaults (publisher and input checks enforced): each trial starts a
+                  flooding publisher, and the flood itself must stop the hand
+
+Latency from the hand's point of view (the driver's command log): onset = when the driver
+published its first over-pressure frame (the log entry before the first one that decided on an
+over-pressure frame; the fault's send time if that is later) or the flooder's first publish; the
+figure is the first refused decision after the onset (hook conditions) or the last command
+applied after it (tflood_enforce: 0 when none was). Commands applied on an over-pressure frame
+are counted (must be 0). From the monitor's point of view: the first status whose stop latched
+after the onset (tripped_at - onset), with its reason; "trips seen" counts the trials where the
+monitor's own verdict (over-pressure, or a flood reason) arrived within 2 s, not only the
+driver's fallbacks (no verdict within monitor_timeout).
 
 Usage: .venv/bin/python benchmarks/bench_faults_latency.py [--trials N] [--rate HZ]
-       [--backend mujoco|kinematic] [--conditions idle,graph,flood]
+       [--backend mujoco|kinematic] [--conditions idle,graph,flood,hook,tflood_detect,tflood_enforce]
+       [--hook-trials N] [--flood-name NODE]
 Prints one JSON object on its last line.
 """
 
@@ -40,9 +58,10 @@ BIN = Path(sys.executable).parent
 sys.path.insert(0, str(ROOT))
 
 
-def flood_publisher(size):
+def flood_publisher(size, name="flood_publisher"):
     """Sub-process: publish bench/flood (size > 0) or valid tactile frames (size 0) as fast as
-    possible until killed; prints its rate."""
+    possible until killed; tactile: waits until it matched a subscriber and prints the wall time
+    of its first publish; at the end prints its rate."""
     import rclpy
     from rclpy.node import Node
     from std_msgs.msg import UInt8MultiArray
@@ -50,7 +69,7 @@ def flood_publisher(size):
     from dexrl_ros.nodes import common
 
     rclpy.init()
-    node = Node("flood_publisher")
+    node = Node(name)
     if size > 0:
         pub = node.create_publisher(UInt8MultiArray, "bench/flood", common.QOS_STREAM)
         msg = UInt8MultiArray(data=bytes(size))
@@ -67,9 +86,13 @@ def flood_publisher(size):
             bt.electrodes = np.full(19, 3000, np.uint16)
             fingers.append(bt)
         msg.fingers = fingers
-    n, t0 = 0, time.monotonic()
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    if size == 0:
+        while not stop["now"] and pub.get_subscription_count() < 1:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        print(json.dumps({"first_publish_wall": time.time()}), flush=True)
+    n, t0 = 0, time.monotonic()
     while not stop["now"]:
         try:
             pub.publish(msg)
@@ -237,14 +260,246 @@ def measure(node, trials, rate, with_graph, log_dir, env):
     return np.array(estop), np.array(oneway), rate_graph
 
 
+# ---------------------------------------------------------------------------------------------
+# issue 11: a real over-pressure (the driver's test hook) and tactile floods, from the hand's view
+# ---------------------------------------------------------------------------------------------
+FAULT_OFFSET = 600.0  # counts added to the published pdc: 2100 + 600 is far over 2280
+
+
+def hook_graph(env, log_dir, tag, backend, monitor_params):
+    """A fresh graph whose driver has its test hooks and a command log; returns (procs, log path)."""
+    d = Path(log_dir) / tag
+    d.mkdir(parents=True, exist_ok=True)
+    log = d / "command_log.jsonl"
+    procs = [
+        _node("safety_monitor", env, d, dict({"stale_timeout": 0.5}, **monitor_params)),
+        _node("hand_driver", env, d, {"backend": backend, "test_hooks": "true", "command_log": str(log)}),
+        _node("sample_collector", env, d, {"output_dir": f"{d}/bags"}),
+        _node("learner", env, d, {"checkpoint": f"{d}/ck.npz", "policy_out": "''", "progress_csv": "''",
+                                  "stop_when_converged": "false"}),
+        _node("policy_executor", env, d, {"samples_per_policy": 0, "episode_id_file": f"{d}/ids.json"}),
+    ]
+    return procs, log
+
+
+def _entries(path):
+    out = []
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return out
+    for line in text.splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            pass
+    return out
+
+
+class _Rig:
+    """The bench node's view of a hook graph: statuses, the fault hook, a paced bare one-way stream."""
+
+    def __init__(self, node, log_path, env, oneway_count):
+        from std_msgs.msg import Float64, Header
+
+        from dexrl_msgs.msg import SafetyStatus
+        from dexrl_ros.nodes import common
+
+        self.node, self.log_path, self.Header = node, log_path, Header
+        self.status = []  # (monotonic receive time, msg)
+        self.sub = node.create_subscription(SafetyStatus, common.TOPIC_SAFETY,
+                                            lambda m: self.status.append((time.monotonic(), m)), common.QOS_LATCHED)
+        self.pub_fault = node.create_publisher(Float64, "test/fault_pdc_offset", common.QOS_STREAM)
+        self.pub_o = node.create_publisher(Header, "bench/oneway", common.QOS_STREAM)
+        self.Float64 = Float64
+        quarter = max(1, (oneway_count + 3) // 4)  # the listener waits for 4x its argument
+        self.listener = subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "bench_graph.py"),
+                                          "--oneway-listener", str(quarter)], env=env, stdout=subprocess.PIPE,
+                                         text=True)
+        self.oneway_left, self.oneway_next, self.pumping = 4 * quarter, 0.0, True
+
+    def spin_until(self, pred, timeout):
+        import rclpy
+
+        end = time.monotonic() + timeout
+        while True:
+            now = time.monotonic()
+            if self.pumping and self.oneway_left > 0 and now >= self.oneway_next and self.pub_o.get_subscription_count():
+                t = time.time_ns()
+                from builtin_interfaces.msg import Time
+
+                self.pub_o.publish(self.Header(stamp=Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)))
+                self.oneway_left -= 1
+                self.oneway_next = now + 0.2
+            if pred():
+                return True
+            if now > end:
+                return False
+            rclpy.spin_once(self.node, timeout_sec=0.002)
+
+    def fault(self, offset):
+        self.pub_fault.publish(self.Float64(data=float(offset)))
+
+    def applied_since(self, t0):
+        return sum(1 for e in _entries(self.log_path) if e["applied"] and e["wall"] >= t0)
+
+    def running(self, timeout, n=5):
+        """Commands applied again (n of them) and the monitor not stopped."""
+        t = time.time()
+        return self.spin_until(lambda: self.applied_since(t) >= n and self.status and not self.status[-1][1].stopped,
+                               timeout)
+
+    def trip_after(self, onset_wall):
+        """(tripped_at - onset [ms], reason) of the first stop latched at or after the onset."""
+        for _, m in self.status:
+            if m.stopped:
+                t = m.tripped_at.sec + m.tripped_at.nanosec * 1e-9
+                if t >= onset_wall - 1e-4:
+                    return (t - onset_wall) * 1e3, int(m.reason)
+        return None
+
+    def finish(self):
+        self.pumping = True
+        self.spin_until(lambda: self.oneway_left <= 0, 60)
+        out = self.listener.communicate(timeout=60)[0]
+        self.node.destroy_subscription(self.sub)
+        self.node.destroy_publisher(self.pub_fault)
+        self.node.destroy_publisher(self.pub_o)
+        return json.loads(out.strip().splitlines()[-1]) if out.strip() else []
+
+
+def measure_hook(node, trials, log_path, env, pdc_emergency=2280.0):
+    """Real over-pressure trials through the driver's hook; the hand's and the monitor's view."""
+    rig = _Rig(node, log_path, env, max(5, trials))
+    hand, mon, applied_over, seen, reasons_first = [], [], 0, 0, {}
+    rig.spin_until(lambda: rig.pub_fault.get_subscription_count() and rig.status, 30)
+    for _ in range(trials):
+        if not rig.running(20):
+            continue
+        t_fault = time.time()
+        rig.fault(FAULT_OFFSET)
+        over = lambda: [e for e in _entries(log_path) if e["wall"] >= t_fault and e["max_pdc"] > pdc_emergency]  # noqa: E731
+        rig.spin_until(lambda: over() and rig.trip_after(t_fault), 3.0)
+        rig.spin_until(lambda: False, 0.3)
+        ents = _entries(log_path)
+        first = next((i for i, e in enumerate(ents) if e["wall"] >= t_fault and e["max_pdc"] > pdc_emergency), None)
+        rig.fault(0.0)
+        if first is None:
+            continue
+        onset = max(t_fault, ents[first - 1]["wall"] if first > 0 else t_fault)
+        applied_over += sum(1 for e in ents[first:] if e["applied"] and e["max_pdc"] > pdc_emergency)
+        hand.append((ents[first]["wall"] - onset) * 1e3)
+        reasons_first[ents[first]["reason"]] = reasons_first.get(ents[first]["reason"], 0) + 1
+        trip = rig.trip_after(onset)
+        if trip is not None and trip[0] < 2000 and trip[1] == 1:  # reasons.OVER_PRESSURE
+            mon.append(trip[0])
+            seen += 1
+    oneway = rig.finish()
+    return {"hand_ms": np.array(hand), "monitor_ms": np.array(mon), "oneway_ms": np.array(oneway),
+            "applied_on_over_pressure": applied_over, "trips_seen": seen, "trials": trials,
+            "first_decision_reasons": {str(k): v for k, v in sorted(reasons_first.items())}}
+
+
+def measure_flood_onset(node, trials, log_path, env, flood_name):
+    """Each trial starts a tactile flooder: how soon the flood itself stops the hand."""
+    rig = _Rig(node, log_path, env, max(5, 3 * trials))
+    rig.pumping = False  # bare one-way latency only while a flood runs
+    hand, mon, why, seen, rates = [], [], {}, 0, []
+    rig.spin_until(lambda: rig.status, 30)
+    for _ in range(trials):
+        if not rig.running(30):
+            continue
+        fl = _proc([sys.executable, __file__, "--flood-publisher", "0", flood_name], env,
+                   f"{Path(log_path).parent}/flood_publisher.log")
+        try:
+            import select
+
+            ready = select.select([fl.stdout], [], [], 30.0)[0]
+            onset = json.loads(fl.stdout.readline() if ready else "")["first_publish_wall"]
+        except (ValueError, KeyError):
+            _stop([fl], signal.SIGTERM)
+            continue
+        rig.pumping = True
+        rig.spin_until(lambda: rig.trip_after(onset), 3.0)
+        rig.spin_until(lambda: False, 0.5)
+        rig.pumping = False
+        t_end = time.time()
+        out = _stop([fl], signal.SIGTERM)[0] or ""
+        try:
+            rates.append(json.loads(out.strip().splitlines()[-1])["rate"])
+        except (ValueError, IndexError, KeyError):
+            pass
+        ents = [e for e in _entries(log_path) if onset <= e["wall"] < t_end]
+        applied = [e["wall"] for e in ents if e["applied"]]
+        hand.append((max(applied) - onset) * 1e3 if applied else 0.0)
+        trip = rig.trip_after(onset)
+        if trip is not None and trip[0] < 2000:
+            mon.append(trip[0])
+            why[trip[1]] = why.get(trip[1], 0) + 1
+            seen += 1
+    oneway = rig.finish()
+    return {"hand_ms": np.array(hand), "monitor_ms": np.array(mon), "oneway_ms": np.array(oneway),
+            "trips_seen": seen, "trials": trials, "stop_reasons": {str(k): v for k, v in sorted(why.items())},
+            "flood_rate_msg_s": round(float(np.median(rates)), 0) if rates else None}
+
+
 def _fig(a):
     return {"median": round(float(np.median(a)), 3), "p99": round(float(np.percentile(a, 99)), 3),
             "n": int(a.size)} if a.size else {"median": None, "p99": None, "n": 0}
 
 
+HOOK_CONDITIONS = {
+    # condition: (monitor parameters, flood all the time)
+    "hook": ({}, False),
+    "tflood_detect": ({"publisher_check": "detect", "input_check": "detect"}, True),
+    "tflood_enforce": ({}, False),
+}
+
+
+def _last_json(text):
+    try:
+        return json.loads((text or "").strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return None
+
+
+def _hook_condition(cond, node, env, log_dir, args):
+    monitor_params, flood_all = HOOK_CONDITIONS[cond]
+    procs, log = hook_graph(env, log_dir, cond, args.backend, monitor_params)
+    flood = []
+    try:
+        t0 = time.time()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and sum(1 for e in _entries(log) if e["applied"] and e["wall"] >= t0) < 20:
+            time.sleep(0.2)  # the graph up and stepping
+        if flood_all:
+            flood = [_proc([sys.executable, __file__, "--flood-publisher", "0", args.flood_name], env,
+                           f"{log_dir}/{cond}_flood_pub.log")]
+            time.sleep(3.0)
+        if cond == "tflood_enforce":
+            r = measure_flood_onset(node, args.hook_trials, log, env, args.flood_name)
+        else:
+            r = measure_hook(node, args.hook_trials, log, env)
+        if flood:
+            out = _last_json(_stop(flood, signal.SIGTERM)[0])
+            r["flood_rate_msg_s"] = round(out["rate"], 0) if out else None
+            flood = []
+    finally:
+        _stop(flood, signal.SIGTERM, 5)
+        _stop(procs)
+    res = {"hand_ms": _fig(r.pop("hand_ms")), "monitor_ms": _fig(r.pop("monitor_ms")),
+           "dds_oneway_ms": _fig(r.pop("oneway_ms")), **r}
+    print(f"{cond:>14}: hand view median {res['hand_ms']['median']} ms, p99 {res['hand_ms']['p99']} ms; monitor "
+          f"view median {res['monitor_ms']['median']} ms, p99 {res['monitor_ms']['p99']} ms; trips seen "
+          f"{res['trips_seen']}/{res['trials']}; bare DDS one-way median {res['dds_oneway_ms']['median']} ms, p99 "
+          f"{res['dds_oneway_ms']['p99']} ms; {json.dumps({k: v for k, v in r.items() if k not in ('trips_seen', 'trials')})}",
+          flush=True)
+    return res
+
+
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "--flood-publisher":
-        return flood_publisher(int(sys.argv[2]))
+        return flood_publisher(int(sys.argv[2]), *(sys.argv[3:4]))
     if len(sys.argv) > 1 and sys.argv[1] == "--flood-subscriber":
         return flood_subscriber()
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -252,7 +507,9 @@ def main():
     ap.add_argument("--rate", type=float, default=5.0, help="injected over-pressure frames per second")
     ap.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
     ap.add_argument("--flood-size", type=int, default=1024)
-    ap.add_argument("--conditions", default="idle,graph,flood,tflood")
+    ap.add_argument("--conditions", default="idle,graph,flood,hook,tflood_detect,tflood_enforce")
+    ap.add_argument("--hook-trials", type=int, default=40, help="trials of each hook / tactile-flood condition")
+    ap.add_argument("--flood-name", default="flood_publisher", help="node name of the tactile flooder")
     args = ap.parse_args()
     import rclpy
     from rclpy.node import Node
@@ -265,14 +522,23 @@ def main():
     log_dir = tempfile.mkdtemp(prefix="bench_faults_latency_")
     rclpy.init()
     node = Node("bench_faults_latency")
-    results = {}
+    results = {"load_before": os.getloadavg()}
     conds = args.conditions.split(",")
+    unknown = [c for c in conds if c not in ("idle", "graph", "flood") and c not in HOOK_CONDITIONS]
+    if unknown:
+        ap.error(f"unknown condition(s) {', '.join(unknown)}")
     graph, flood = [], []
     try:
-        monitor = _node("safety_monitor", env, log_dir, {"stale_timeout": 5.0, "publisher_check": "detect"})
-        graph.append(monitor)
         for cond in conds:
-            if cond in ("graph", "flood", "tflood") and len(graph) == 1:
+            if cond in HOOK_CONDITIONS:
+                _stop(flood, signal.SIGTERM, 5)
+                _stop(graph)
+                graph, flood = [], []
+                results[cond] = _hook_condition(cond, node, env, log_dir, args)
+                continue
+            if not graph:
+                graph.append(_node("safety_monitor", env, log_dir, {"stale_timeout": 5.0, "publisher_check": "detect"}))
+            if cond in ("graph", "flood") and len(graph) == 1:
                 graph += [
                     _node("hand_driver", env, log_dir, {"backend": args.backend}),
                     _node("sample_collector", env, log_dir, {"output_dir": f"{log_dir}/bags"}),
@@ -286,39 +552,26 @@ def main():
                          _proc([sys.executable, __file__, "--flood-publisher", str(args.flood_size)], env,
                                f"{log_dir}/flood_pub.log")]
                 time.sleep(3.0)
-            if cond == "tflood":
-                if flood:
-                    outs = _stop(flood, signal.SIGTERM)
-                    for name, o in zip(("flood_subscriber", "flood_publisher"), outs):
-                        try:
-                            results.setdefault("flood", {})[name] = json.loads((o or "").strip().splitlines()[-1])
-                        except (ValueError, IndexError):
-                            pass
-                flood = [_proc([sys.executable, __file__, "--flood-publisher", "0"], env, f"{log_dir}/tflood_pub.log")]
-                time.sleep(3.0)
             estop, oneway, sps = measure(node, args.trials, args.rate, cond != "idle", log_dir, env)
             results[cond] = {"estop_ms": _fig(estop), "dds_oneway_ms": _fig(oneway), "graph_samples_per_s": round(sps, 1)}
             print(f"{cond:>6}: e-stop latency median {results[cond]['estop_ms']['median']} ms, p99 "
                   f"{results[cond]['estop_ms']['p99']} ms ({estop.size} trips); bare DDS one-way median "
                   f"{results[cond]['dds_oneway_ms']['median']} ms, p99 {results[cond]['dds_oneway_ms']['p99']} ms; "
                   f"graph {sps:.0f} samples/s", flush=True)
-        if flood:
-            outs = _stop(flood, signal.SIGTERM)
-            key = "tflood" if "tflood" in conds else "flood"
-            names = ("flood_publisher",) if key == "tflood" else ("flood_subscriber", "flood_publisher")
-            for name, o in zip(names, outs):
-                try:
-                    results.setdefault(key, {})[name] = json.loads((o or "").strip().splitlines()[-1])
-                except (ValueError, IndexError):
-                    pass
-            print(f" {key}: publisher {results.get(key, {}).get('flood_publisher')}")
+            if cond == "flood":
+                outs = _stop(flood, signal.SIGTERM)
+                flood = []
+                for name, o in zip(("flood_subscriber", "flood_publisher"), outs):
+                    results["flood"][name] = _last_json(o)
+                print(f" flood: publisher {results['flood'].get('flood_publisher')}")
     finally:
         node.destroy_node()
         rclpy.shutdown()
         _stop(flood, signal.SIGTERM, 5)
         _stop(graph)
         lease.release()
-    print(f"(logs in {log_dir})")
+    results["load_after"] = os.getloadavg()
+    print(f"(logs in {log_dir}; load average before {results['load_before']}, after {results['load_after']})")
     print(json.dumps(results))
 
 

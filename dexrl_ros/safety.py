@@ -15,8 +15,9 @@ positions, joint positions) and every command, and trips a **latched** stop on t
 - command bounds: a command component outside the action bounds,
 - foreign publisher: the node reports a publisher on a safety topic that is not the expected
   node (:meth:`set_publishers`; :mod:`dexrl_ros.integrity` decides),
-- input flood / input lost: an input topic arrives faster than ``max_input_rate``, or DDS lost
-  messages of it before the node could take them (:class:`InputWatch`, :meth:`set_input`).
+- input flood / input overrun: an input topic arrives faster than ``max_input_rate``, or the
+  node does not keep up with it (its queue stays full, or DDS reports messages lost)
+  (:class:`InputWatch`, :meth:`set_input`).
 
 The stop stays latched until :meth:`reset` is called *and* the newest frame passes every check
 (and is fresh) *and* no foreign publisher is present. Every verdict says which signal tripped,
@@ -33,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dexrl_ros import frames, reasons
-from dexrl_ros.reasons import (BAD_COUNTER, COMMAND_BOUNDS, FOREIGN_PUBLISHER, INPUT_FLOOD, INPUT_LOST,  # noqa: F401
+from dexrl_ros.reasons import (BAD_COUNTER, COMMAND_BOUNDS, FOREIGN_PUBLISHER, INPUT_FLOOD, INPUT_OVERRUN,  # noqa: F401
                                MANUAL, NON_FINITE, NONE, OUT_OF_RANGE, OVER_PRESSURE, STALE, STARTUP, WORKSPACE)
 
 REASON_NAMES = reasons.SAFETY_TEXT
@@ -43,7 +44,7 @@ PAC_LEN = frames.PAC_LEN
 ELECTRODES_LEN = frames.ELECTRODES_LEN
 #: the highest max_input_rate a monitor may start with [msg/s]: about what a Python node takes of
 #: a repeated tactile frame (docs/faults.md, "Floods"); above it the rate rule would never fire
-#: before the input queue overflows (INPUT_LOST covers that, whatever the rate)
+#: before the input queue overflows (INPUT_OVERRUN covers that, whatever the rate)
 MAX_INPUT_RATE_CEILING = 10000.0
 
 
@@ -174,33 +175,41 @@ class SafetyLimits:
 
 
 class InputWatch:
-    """Arrivals on one input topic: the messages a node took plus those DDS reported lost before
-    they could be taken (the ``message_lost`` event: the reader's queue overflowed).
+    """What arrives on one input topic, as a node takes it (pure; bounded memory: one counter per
+    ``window / buckets`` seconds).
 
-    Two rules, each a stop with its own reason, each holding for ``hold`` seconds after the last
-    time it was seen (a reset is refused meanwhile):
+    Two rules, each a stop with its own reason, each holding for ``hold`` seconds after it was
+    last seen (a reset is refused meanwhile):
 
     - INPUT_FLOOD: more than ``max_rate * window`` arrivals within the last ``window`` seconds: no
       hand publishes a topic that fast (the driver sends one message per topic and control period,
       at most 1 kHz, plus a re-send every ``idle_republish``), so the input is implausible;
-    - INPUT_LOST: any message lost: the node cannot vouch that it judged every frame.
+    - INPUT_OVERRUN: the node does not keep up, so it cannot vouch that it judged every frame:
+      it took ``depth`` messages in a row (its subscription's queue depth) without once finding
+      the queue empty (:meth:`taken` / :meth:`drained`) -- the queue is full and KEEP_LAST is
+      dropping the oldest messages, whoever sent them -- or DDS reported messages lost
+      (:meth:`lost`, the ``message_lost`` event; FastDDS reports only some kinds of loss, so the
+      run of takes is the rule that always sees an overrun). Arrivals = taken + reported lost.
+    """
 
-    Memory is bounded: one counter per ``window / buckets`` seconds."""
-
-    def __init__(self, topic: str, max_rate: float, window: float = 0.25, hold: float = 1.0, buckets: int = 10):
-        if not (max_rate > 0 and window > 0 and hold >= 0 and buckets >= 1):
-            raise ValueError("max_rate and window must be positive, hold non-negative, buckets at least 1")
+    def __init__(self, topic: str, max_rate: float, depth: int = 50, window: float = 0.25, hold: float = 1.0,
+                 buckets: int = 10):
+        if not (max_rate > 0 and depth >= 1 and window > 0 and hold >= 0 and buckets >= 1):
+            raise ValueError("max_rate, depth and window must be positive, hold non-negative, buckets at least 1")
         self.topic, self.max_rate, self.window, self.hold = topic, float(max_rate), float(window), float(hold)
+        self.depth = int(depth)
         self._nb = int(buckets)
         self._width = self.window / self._nb
         self._counts = collections.deque()  # [bucket index, arrivals], at most `buckets` of them
         self._sum = 0  # arrivals in self._counts
+        self.run = 0  # messages taken since the queue was last seen empty
         self.taken_total = 0
         self.lost_total = 0
+        self.overruns = 0
         self.peak_rate = 0.0  # the highest rate of the current flood (for the text)
         self._flood_at = -math.inf
-        self._lost_at = -math.inf
-        self._lost_recent = 0  # lost within the current hold
+        self._overrun_at = -math.inf
+        self._overrun_text = ""
 
     def _expire(self, bucket: int):
         first = bucket - self._nb + 1
@@ -222,21 +231,39 @@ class InputWatch:
         return self._sum / self.window
 
     def taken(self, now: float, n: int = 1) -> bool:
-        """``n`` messages taken at ``now``; True when this starts a flood (once per flood)."""
+        """``n`` messages taken at ``now``; True when this starts a flood or an overrun (once each)."""
         self.taken_total += n
+        self.run += n
         self._add(now, n)
-        return self._check_rate(now)
+        new = self._check_rate(now)
+        if self.run >= self.depth:
+            new = self._overrun(now, f"{self.run} {self.topic} messages taken in a row without the input queue "
+                                     f"(depth {self.depth}) running dry: the oldest are being dropped before they "
+                                     f"are judged (a flood at {self.rate(now):.0f} msg/s, or a node starved of CPU)")                 or new
+            self.run = 0
+        return new
+
+    def drained(self):
+        """The node found the queue empty."""
+        self.run = 0
 
     def lost(self, now: float, n: int) -> bool:
-        """DDS reports ``n`` messages lost (``n`` <= 0 is ignored); True (each time) when any were."""
+        """DDS reports ``n`` messages lost (``n`` <= 0 is ignored); True when this starts an overrun."""
         if n <= 0:
             return False
         self.lost_total += n
-        self._lost_recent = (self._lost_recent if now - self._lost_at <= self.hold else 0) + int(n)
-        self._lost_at = now
         self._add(now, n)
         self._check_rate(now)
-        return True
+        return self._overrun(now, f"DDS reports {n} {self.topic} message(s) lost before they were judged "
+                                  f"({self.lost_total} in all; {self.rate(now):.0f} msg/s arriving)")
+
+    def _overrun(self, now: float, text: str) -> bool:
+        new = now - self._overrun_at > self.hold
+        self._overrun_at = now
+        self.overruns += 1
+        if new:
+            self._overrun_text = text
+        return new
 
     def _check_rate(self, now: float) -> bool:
         if self._sum <= self.max_rate * self.window:
@@ -252,10 +279,9 @@ class InputWatch:
             return Verdict(INPUT_FLOOD, f"{self.topic}.rate", self.peak_rate, self.max_rate,
                            f"input flood on {self.topic}: {self.peak_rate:.0f} msg/s, above max_input_rate "
                            f"{self.max_rate:.0f} msg/s (no hand publishes that fast)")
-        if now - self._lost_at <= self.hold:
-            return Verdict(INPUT_LOST, f"{self.topic}.lost", float(self._lost_recent), 0.0,
-                           f"{self._lost_recent} {self.topic} message(s) lost before they were judged (the input "
-                           f"queue overflowed: a flood at {self.rate(now):.0f} msg/s, or a node starved of CPU)")
+        if now - self._overrun_at <= self.hold:
+            return Verdict(INPUT_OVERRUN, f"{self.topic}.queue", float(self.overruns), 0.0,
+                           f"input overrun on {self.topic}: {self._overrun_text}")
         return OK
 
 
@@ -437,7 +463,7 @@ class SafetyJudge:
             self._latch(v, now)
 
     def set_input(self, topic: str, v: Verdict, now: float):
-        """The input check of ``topic`` (:class:`InputWatch`): a flood or lost messages latch a stop
+        """The input check of ``topic`` (:class:`InputWatch`): a flood or an overrun latch a stop
         and keep any reset refused while the verdict is bad."""
         self.part_verdicts[f"input:{topic}"] = v
         if not v.ok:

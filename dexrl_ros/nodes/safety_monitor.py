@@ -22,9 +22,10 @@ Floods (docs/faults.md, "Floods"). The node spins a wait-set executor (not the e
 the other nodes use): it serves timers (heartbeat, watchdog, publisher checks) and services
 between messages, and its backlog is bounded by the subscriptions' depth, so a flood of its
 inputs cannot silence it. Each input is watched (:class:`dexrl_ros.safety.InputWatch`): more
-than ``max_input_rate`` messages per second on one topic is a stop (INPUT_FLOOD), and so is any
-message DDS reports lost before the monitor took it (INPUT_LOST: its 50-deep queue overflowed,
-so it cannot vouch that it judged every frame); no reset succeeds while either lasts. To keep up
+than ``max_input_rate`` messages per second on one topic is a stop (INPUT_FLOOD), and so is not
+keeping up with it (INPUT_OVERRUN: 50 messages taken in a row without the 50-deep queue running
+dry, or messages DDS reports lost -- the queue is dropping messages unjudged, so the monitor
+cannot vouch that it judged every frame); no reset succeeds while either lasts. To keep up
 as long as it can, a callback takes the further queued messages of its subscription itself
 (up to :data:`DRAIN_MAX` or :data:`DRAIN_BUDGET_S`, then timers and services get their turn),
 and ``tactile`` is taken raw: its size is checked before it is decoded, and the converter's
@@ -123,7 +124,7 @@ class SafetyMonitor(Node):
         common.live_params(self, PARAMS, p, lambda *_: self._update_limits(), validate=self._validate)
         self.status_pub = self.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, common.TOPIC_DIAGNOSTICS, 10)
-        self.inputs = {t: safety.InputWatch(t, p["max_input_rate"]) for t in INPUTS}
+        self.inputs = {t: safety.InputWatch(t, p["max_input_rate"], depth=QOS_SENSOR_IN.depth) for t in INPUTS}
         self._input_reason = {}  # topic -> reason code of its newest input verdict (for the log)
         self.memo = cdr_peek.ConvertMemo(capacity=16)  # the converter's results of recent tactile bytes
         self._input(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, raw=True)
@@ -231,6 +232,7 @@ class SafetyMonitor(Node):
                 except Exception:  # the subscription is being destroyed
                     return
                 if got is None:
+                    watch.drained()
                     return
                 msg = got[0]
 

@@ -20,7 +20,7 @@ uint8 REASON_BAD_STAMP = 14        # used by the hand driver: a status stamp tha
 uint8 REASON_BAD_COUNTER = 15      # a frame counter (seq / judged_seq) that cannot be right
 uint8 REASON_DRIVER_LIMIT = 16     # used by the hand driver: its own hard limit (true pressure, workspace)
 uint8 REASON_INPUT_FLOOD = 17      # an input topic arrives far faster than any hand publishes it (max_input_rate)
-uint8 REASON_INPUT_LOST = 18       # input messages were lost before the monitor judged them (its queue overflowed)
+uint8 REASON_INPUT_OVERRUN = 18    # the monitor does not keep up with an input: its queue stays full (messages dropped unjudged)
 
 std_msgs/Header header     # stamp: the monitor's wall clock (always, also with use_sim_time)
 uint64 seq                 # counter of status messages

@@ -232,33 +232,7 @@ def test_a_huge_feature_spec_is_refused_without_blocking(trusting):
     g.attacker.destroy_publisher(pp)
 
 
-def test_a_tactile_flood_does_not_keep_the_monitor_from_judging(trusting):
-    """Observation 7: while the attacker floods tactile, a real over-pressure of the driver's own
-    frames is still judged: the driver's log shows the monitor's over-pressure stop, not only its
-    own 'no verdict' fallback."""
-    g = trusting
-    pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
-    g.wait(lambda: pt.get_subscription_count() >= 2, 10, "matched")
-    flood, _ = frame(1)
-    t_end = time.monotonic() + 2.5
-    t0 = time.time()
-    sent = 0
-    faulted = False
-    while time.monotonic() < t_end:
-        for _ in range(200):
-            pt.publish(flood)
-        sent += 200
-        if not faulted and time.monotonic() > t_end - 2.0:
-            g.fault(600.0)
-            t_fault = time.time()
-            faulted = True
-        g.ex.spin_once(timeout_sec=0)
-    g.attacker.destroy_publisher(pt)
-    t_stop = g.monitor_stop(t_fault, reasons.OVER_PRESSURE)
-    assert t_stop is not None, f"no over-pressure verdict under a flood of {sent} frames\n{g.outputs()}"
-    _no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
-    g.fault(0.0)
-    g.recover()
+# observation 7 (floods): test_flood.py -- a flood is now a stop of its own (INPUT_FLOOD / INPUT_OVERRUN)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ rules and the judging are exercised (as against a spoofer that copies node names
 from the driver's command log -- what the hand did -- and from the statuses the monitor keeps
 publishing:
 
-- with the defaults the flood itself is a stop (INPUT_FLOOD / INPUT_LOST), no reset succeeds
+- with the defaults the flood itself is a stop (INPUT_FLOOD / INPUT_OVERRUN), no reset succeeds
   while it lasts, and the graph runs again after it;
 - with ``input_check: detect`` (the flood rules only log) a real over-pressure of the driver's own
   frames during the flood is still judged: the monitor's status names the over-pressure frame,
@@ -37,7 +37,7 @@ FLOODER = Path(__file__).resolve().parent / "flooder.py"
 PDC_EMERGENCY = 2280.0  # config/safety_monitor.yaml
 #: statuses already on their way when the stop latched: decisions taken on the driver's own frames
 IN_FLIGHT_S = 0.02
-FLOOD_CODES = {reasons.INPUT_FLOOD, reasons.INPUT_LOST}
+FLOOD_CODES = {reasons.INPUT_FLOOD, reasons.INPUT_OVERRUN}
 
 
 @pytest.fixture(scope="module")
@@ -134,10 +134,10 @@ def test_a_tactile_flood_is_itself_a_stop_and_the_monitor_keeps_publishing(enfor
     fl = Flooder(_ctx[1])
     try:
         g.wait(lambda: g.first_block(fl.onset, FLOOD_CODES), 10, "the driver refusing for the flood")
-        t_stop = g.monitor_stop(fl.onset, reasons.INPUT_FLOOD) or g.monitor_stop(fl.onset, reasons.INPUT_LOST)
+        t_stop = g.monitor_stop(fl.onset, reasons.INPUT_FLOOD) or g.monitor_stop(fl.onset, reasons.INPUT_OVERRUN)
         assert t_stop is not None, g.outputs()
         res = _call_reset(g)
-        assert not res.success and ("input flood on" in res.message or "lost before" in res.message), res.message
+        assert not res.success and ("input flood on" in res.message or "input overrun on" in res.message), res.message
         g.spin(1.5)
     finally:
         t_end = time.time()

@@ -42,21 +42,33 @@ def test_a_rate_at_the_driver_rate_is_no_flood():
     for _ in range(5000):  # 1 kHz (the driver's maximum) with re-sends on top
         t += 0.001
         assert not w.taken(t)
+        w.drained()  # a node that keeps up finds the queue empty after each message
     assert w.verdict(t) is OK and 850 < w.rate(t) < 1100  # the current bucket counts in part
 
 
-def test_lost_messages_are_a_stop_of_their_own_and_count_into_the_rate():
+def test_not_keeping_up_is_an_overrun_of_its_own():
+    w = InputWatch("fingertips", max_rate=1e6, depth=50, hold=1.0)
+    for k in range(49):
+        assert not w.taken(1.0 + k * 1e-4)
+    w.drained()  # the queue ran dry: no overrun
+    for k in range(49):
+        w.taken(1.01 + k * 1e-4)
+    assert w.verdict(1.02) is OK
+    assert w.taken(1.02), "the 50th message without the queue running dry"
+    v = w.verdict(1.03)
+    assert v.reason == reasons.INPUT_OVERRUN and v.signal == "fingertips.queue" and "50 fingertips messages" in v.text
+    assert w.verdict(2.1) is OK, "clears once the hold has passed"
+
+
+def test_lost_messages_reported_by_dds_are_an_overrun_and_count_into_the_rate():
     w = InputWatch("fingertips", max_rate=1e6, hold=1.0)
-    w.lost(5.0, 0)
-    assert w.verdict(5.0) is OK, "a zero change is no loss"
-    w.lost(5.0, 37)
-    w.lost(5.1, 3)
+    assert not w.lost(5.0, 0) and w.verdict(5.0) is OK, "a zero change is no loss"
+    assert w.lost(5.0, 37)
+    assert not w.lost(5.1, 3), "the same overrun"
     v = w.verdict(5.2)
-    assert v.reason == reasons.INPUT_LOST and v.value == 40 and "fingertips" in v.text
+    assert v.reason == reasons.INPUT_OVERRUN and "37 fingertips message(s) lost" in v.text
     assert w.lost_total == 40 and w.rate(5.2) == pytest.approx(40 / w.window)
     assert w.verdict(6.2) is OK
-    w.lost(7.0, 2)
-    assert w.verdict(7.0).value == 2, "a new hold counts afresh"
 
 
 @settings(max_examples=60, deadline=None)
