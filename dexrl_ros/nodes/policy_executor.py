@@ -25,12 +25,13 @@ import time
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, LearnerProgress, PolicyParams,
                             SafetyStatus, TaskState)
 from dexrl_msgs.srv import ResetEpisode
-from dexrl_ros import frames
+from dexrl_ros import cdr_peek, frames
 from dexrl_ros.execution import EpisodeRunner
 from dexrl_ros.fileio import EpisodeIdError, EpisodeIdRecord
 from dexrl_ros.handshake import FrameGate, ResetHandshake
@@ -127,7 +128,7 @@ class PolicyExecutor(Node):
         self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
         self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)
-        self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM)
+        self.create_subscription(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, common.QOS_STREAM, raw=True)
         self.create_subscription(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips, common.QOS_STREAM)
         self.cli_reset = self.create_client(ResetEpisode, common.SRV_HAND_RESET)
         self.cli_safety = self.create_client(Trigger, common.SRV_SAFETY_RESET)
@@ -216,7 +217,20 @@ class PolicyExecutor(Node):
         self._act(self.handshake.on_status(*self._status(), time.monotonic()))
 
     # -- frames --------------------------------------------------------------------------------
-    def _on_tactile(self, msg):
+    def _on_tactile(self, raw):
+        """Taken raw: while an episode runs, a frame no newer than the last one stepped on (the
+        frame gate ignores it anyway: a re-send, or a flood of old frames) is dropped without being
+        decoded (:mod:`dexrl_ros.cdr_peek`, a pre-filter only; docs/faults.md, "Floods")."""
+        pk = cdr_peek.peek_tactile(raw)
+        last = self.frames.last
+        if (pk is not None and last is not None and pk.seq <= last and self.runner.active
+                and not self.handshake.active):
+            return
+        try:
+            msg = deserialize_message(raw, BioTacArray)
+        except Exception as exc:  # bytes that do not decode as a BioTacArray
+            self.get_logger().error(f"tactile message does not decode: {exc}", throttle_duration_sec=5.0)
+            return
         self._on_part("tactile", msg)
 
     def _on_tips(self, msg):
