@@ -48,7 +48,17 @@ $(VENV)/.stamp-pkg: $(VENV)/.stamp-msgs setup.py setup.cfg package.xml
 	  | grep -v "is ignored" ; test $${PIPESTATUS[0]} -eq 0
 	@touch $@
 
-$(VENV)/.stamp-layout: $(VENV)/.stamp-pkg tools/ament_layout.py
+# share/dexrl_ros holds one link per shipped file (ros2 launch does not look into a linked
+# directory): lay out again when the set of shipped files changes (.layout-files records it).
+DATA_FILES := $(sort $(wildcard config/*.yaml launch/*.launch.py))
+LAYOUT_LIST := $(VENV)/.layout-files
+ifneq ($(strip $(DATA_FILES)),$(strip $(shell cat $(LAYOUT_LIST) 2>/dev/null)))
+.PHONY: $(LAYOUT_LIST)
+endif
+$(LAYOUT_LIST):
+	@mkdir -p $(VENV) && echo "$(DATA_FILES)" > $@
+
+$(VENV)/.stamp-layout: $(VENV)/.stamp-pkg tools/ament_layout.py dexrl_ros/resources.py $(LAYOUT_LIST)
 	@$(VPY) tools/ament_layout.py $(VENV)
 	@touch $@
 

@@ -1,26 +1,24 @@
 """ament_python package dexrl_ros.
 
 ``colcon build`` on a real Jazzy install runs this file; setup.cfg puts the executables into
-``lib/dexrl_ros`` where ``ros2 run dexrl_ros <executable>`` finds them. On this machine
-(no colcon) the Makefile installs it editable into the venv and lays out the same ament prefix
-with tools/ament_layout.py.
+``lib/dexrl_ros`` where ``ros2 run dexrl_ros <executable>`` finds them, and the data files into
+``share/dexrl_ros`` (found at run time by dexrl_ros.resources). The Makefile installs it editable
+into the venv and lays out the same ament prefix with tools/ament_layout.py; test/install builds
+it with colcon, plain and --symlink-install.
 """
 
+import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = "dexrl_ros"
-
-# executable name -> module with main()
-NODES = {
-    "hand_driver": "dexrl_ros.nodes.hand_driver",
-    "safety_monitor": "dexrl_ros.nodes.safety_monitor",
-    "policy_executor": "dexrl_ros.nodes.policy_executor",
-    "sample_collector": "dexrl_ros.nodes.sample_collector",
-    "learner": "dexrl_ros.nodes.learner",
-    "bag_replay": "dexrl_ros.nodes.bag_replay",
-}
+HERE = os.path.dirname(os.path.abspath(__file__))
+# the one list of executables (executable name -> module with main()), read without importing
+# the package (its dependencies need not be installed to build it)
+RESOURCES = runpy.run_path(os.path.join(HERE, "dexrl_ros", "resources.py"))
+PACKAGE = RESOURCES["PACKAGE"]
+EXECUTABLES = RESOURCES["EXECUTABLES"]
 
 setup(
     name=PACKAGE,
@@ -39,7 +37,6 @@ setup(
     description="RL of dexterous manipulation primitives on an Allegro hand as a ROS 2 node graph",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [f"{exe} = {mod}:main" for exe, mod in NODES.items()]
-        + ["dexrl = dexrl_ros.cli:main"],
+        "console_scripts": [f"{exe} = {mod}:main" for exe, mod in EXECUTABLES.items()],
     },
 )

@@ -12,7 +12,9 @@ Layout (functional core, thin shell):
 - ``dexrl_ros.cli``       -- the umbrella ``dexrl`` command.
 
 Importing the package registers the Gymnasium environment ``dexrl_ros/PinchStabilize-v0``
-(lazily: the simulator is imported only when the environment is made).
+(lazily: the simulator is imported only when the environment is made), with
+``max_episode_steps`` = the shipped sim.yaml's ``task.episode_steps``: as in Gymnasium's MuJoCo
+envs, ``TimeLimit`` truncates an episode, not the env.
 """
 
 __version__ = "0.1.0"
@@ -26,7 +28,16 @@ def _register_env():
     except ImportError:  # gymnasium is a dependency; tolerate its absence for ROS-only use
         return
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="dexrl_ros.sim.env:PinchStabilizeEnv")
+        try:
+            from dexrl_ros.sim.config import DEFAULTS, load_config
+
+            try:
+                steps = int(load_config(None)["task"]["episode_steps"])
+            except (OSError, ValueError):  # a broken or missing sim.yaml is reported when the env is made
+                steps = int(DEFAULTS["task"]["episode_steps"])
+        except ImportError:  # e.g. yaml missing
+            return
+        gymnasium.register(id=ENV_ID, entry_point="dexrl_ros.sim.env:PinchStabilizeEnv", max_episode_steps=steps)
 
 
 _register_env()

@@ -1,26 +1,31 @@
 """``dexrl launch GRAPH.yaml``: start the node graph as subprocesses.
 
 There is no ``launch`` package on PyPI, so this starts the same nodes as
-``launch/stabilize.launch.py`` does on a full ROS 2 install: each node executable with
+``launch/stabilize.launch.py`` does on a full ROS 2 install -- both read the graph from
+config/graph.yaml, and both end it by :func:`exit_decision`: each node executable with
 ``--ros-args --params-file <file>`` (plus a namespace and extra ROS arguments), its output
-prefixed with its name. It shuts all nodes down cleanly (SIGINT, then SIGTERM, then SIGKILL) on
-Ctrl-C, when the node named by ``until`` exits with code 0 (the learner, once converged), or when
-any node dies unexpectedly -- then it exits non-zero, naming the node and its exit code.
+prefixed with its name. It shuts all nodes down cleanly (SIGINT, then after ``sigterm_timeout``
+SIGTERM, then SIGKILL) on Ctrl-C, when the node named by ``until`` exits with code 0 (the
+learner, once converged), or when any node dies unexpectedly -- then it exits non-zero, naming
+the node and its exit code.
 
 Graph file format (see config/graph.yaml)::
 
     graph:
       namespace: ""                   # optional, e.g. /hand1
       until: learner                  # optional: the graph ends when this node exits with 0
+      sigterm_timeout: 10.0           # optional: s between SIGINT and SIGTERM at shutdown
       nodes:
         - executable: hand_driver     # console script of dexrl_ros
           name: hand_driver           # optional, default = executable (the prefix of its output)
-          params_file: config/hand_driver.yaml   # relative to the graph file's folder's parent
+          params_file: config/hand_driver.yaml
           ros_args: ["-p", "backend:=mujoco"]     # optional extra ROS arguments
           may_exit: false             # optional: exiting with 0 is not a failure
 
-Parameter files are resolved relative to the current directory first, then to the package's
-share folder. A malformed graph file is rejected with a message naming the problem.
+A relative parameter file is looked up in the graph file's folder, in its parent, in the current
+directory and then in the package's share directory (:func:`dexrl_ros.resources.find_file`), so
+``config/hand_driver.yaml`` is the shipped file wherever the graph file is read from. A
+malformed graph file is rejected with a message naming the problem.
 """
 
 from __future__ import annotations
@@ -37,7 +42,11 @@ from pathlib import Path
 
 import yaml
 
-NODE_EXECUTABLES = ("hand_driver", "safety_monitor", "policy_executor", "sample_collector", "learner", "bag_replay")
+from dexrl_ros import resources
+
+NODE_EXECUTABLES = tuple(resources.NODE_EXECUTABLES)
+#: launch's default grace between SIGINT and SIGTERM; graph.yaml's sigterm_timeout overrides it
+DEFAULT_SIGTERM_TIMEOUT = 5.0
 
 
 class GraphError(ValueError):
@@ -70,15 +79,50 @@ class Graph:
     nodes: list
     namespace: str = ""
     until: str | None = None
+    sigterm_timeout: float = DEFAULT_SIGTERM_TIMEOUT
+
+    def spec(self, name):
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class ExitDecision:
+    """What a node's exit means for the graph: ``shutdown`` it or not, with the graph's exit
+    ``code`` (0: done, 1: failed) and a one-line ``message`` naming the node."""
+
+    shutdown: bool
+    code: int = 0
+    message: str = ""
+
+
+def exit_decision(graph: Graph, name: str, returncode, shutting_down: bool = False) -> ExitDecision:
+    """The one rule for a node exit, used by ``dexrl launch`` and launch/stabilize.launch.py:
+
+    - while the graph is shutting down, exits are expected: nothing more to decide;
+    - the ``until`` node exiting with 0 (the learner converged) ends the graph with 0;
+    - a ``may_exit`` node exiting with 0 is fine; the graph goes on;
+    - any other exit (non-zero, killed by a signal, or a node that must run exiting with 0) ends
+      the graph with 1, naming the node and its exit code.
+    """
+    if shutting_down:
+        return ExitDecision(False)
+    spec = graph.spec(name)
+    if returncode == 0 and name == graph.until:
+        return ExitDecision(True, 0, f"{name} finished; shutting the graph down")
+    if returncode == 0 and spec.may_exit:
+        return ExitDecision(False, 0, f"{name} exited with 0")
+    how = f"killed by signal {-returncode}" if isinstance(returncode, int) and returncode < 0 else f"exit code {returncode}"
+    return ExitDecision(True, 1, f"node {name} died unexpectedly ({how}); shutting the graph down")
 
 
 def _resolve(path: str, graph_file: Path) -> Path:
-    p = Path(path)
-    candidates = [p] if p.is_absolute() else [Path.cwd() / p, graph_file.parent.parent / p, graph_file.parent / p]
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    raise GraphError(f"{graph_file}: params_file '{path}' not found (looked in {', '.join(map(str, candidates))})")
+    try:
+        return resources.find_file(path, search=(graph_file.parent, graph_file.parent.parent, Path.cwd()))
+    except FileNotFoundError as exc:
+        raise GraphError(f"{graph_file}: params_file {exc}") from None
 
 
 def load_graph(path) -> Graph:
@@ -92,7 +136,7 @@ def load_graph(path) -> Graph:
     if not isinstance(data, dict) or not isinstance(data.get("graph"), dict):
         raise GraphError(f"{path}: expected a top-level 'graph:' mapping")
     g = data["graph"]
-    unknown = set(g) - {"namespace", "until", "nodes"}
+    unknown = set(g) - {"namespace", "until", "nodes", "sigterm_timeout"}
     if unknown:
         raise GraphError(f"{path}: unknown key(s) under graph: {', '.join(sorted(unknown))}")
     nodes_in = g.get("nodes")
@@ -122,9 +166,12 @@ def load_graph(path) -> Graph:
     if until is not None and until not in names:
         raise GraphError(f"{path}: graph.until names {until!r}, which is not a node of the graph")
     ns = g.get("namespace", "") or ""
-    if ns and not ns.startswith("/"):
+    if not isinstance(ns, str) or (ns and not ns.startswith("/")):
         raise GraphError(f"{path}: graph.namespace must start with '/', got {ns!r}")
-    return Graph(nodes, ns, until)
+    sigterm = g.get("sigterm_timeout", DEFAULT_SIGTERM_TIMEOUT)
+    if isinstance(sigterm, bool) or not isinstance(sigterm, (int, float)) or not 0.0 < sigterm <= 600.0:
+        raise GraphError(f"{path}: graph.sigterm_timeout must be a number of seconds in (0, 600], got {sigterm!r}")
+    return Graph(nodes, ns, until, float(sigterm))
 
 
 class Launcher:
@@ -157,7 +204,8 @@ class Launcher:
             self.procs[spec.name] = p
             threading.Thread(target=self._pump, args=(spec.name, p.stdout), daemon=True).start()
 
-    def shutdown(self, grace=5.0):
+    def shutdown(self, grace=None):
+        grace = self.graph.sigterm_timeout if grace is None else grace
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 1.0)):
             alive = [p for p in self.procs.values() if p.poll() is None]
             if not alive:
@@ -178,7 +226,6 @@ class Launcher:
 
     def run(self) -> int:
         self.start()
-        specs = {s.name: s for s in self.graph.nodes}
         code = 0
         try:
             while not self._stop.is_set():
@@ -186,14 +233,11 @@ class Launcher:
                     rc = p.poll()
                     if rc is None:
                         continue
-                    if name == self.graph.until and rc == 0:
-                        self._say(f"{name} finished; shutting the graph down")
-                        self._stop.set()
-                        break
-                    if rc == 0 and specs[name].may_exit:
+                    decision = exit_decision(self.graph, name, rc)
+                    if not decision.shutdown:
                         continue
-                    self._say(f"node {name} died unexpectedly (exit code {rc}); shutting the graph down")
-                    code = 1
+                    self._say(decision.message)
+                    code = decision.code
                     self._stop.set()
                     break
                 time.sleep(0.1)

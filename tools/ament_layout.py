@@ -1,31 +1,33 @@
-"""Lay out an installed dexrl_ros in an ament prefix the way ``ros2 run`` looks for it.
+"""Lay out an installed dexrl_ros in an ament prefix the way ``ros2 run`` and ``ros2 launch`` look for it.
 
 Depending on the setuptools version, ``pip install -e .`` puts the console scripts into
 ``<prefix>/lib/dexrl_ros`` (setup.cfg's ``[develop] script_dir``, as colcon does) or into
-``<prefix>/bin``; users want them in both places (``ros2 run`` and the venv's PATH). ``ros2 run dexrl_ros <exe>`` needs, under an
-AMENT_PREFIX_PATH entry: share/ament_index/resource_index/packages/dexrl_ros,
-share/dexrl_ros/package.xml and an executable lib/dexrl_ros/<exe>. This script creates exactly
-those (symlinks into the source tree, and between lib/dexrl_ros and bin for the console scripts,
-so an editable install stays live) and checks that every executable exists.
+``<prefix>/bin``; users want them in both places (``ros2 run`` and the venv's PATH).
+
+Under an AMENT_PREFIX_PATH entry, ``ros2 run dexrl_ros <exe>`` needs
+share/ament_index/resource_index/packages/dexrl_ros, share/dexrl_ros/package.xml and an executable
+lib/dexrl_ros/<exe>; ``ros2 launch dexrl_ros <file>`` finds the file by ``os.walk`` of
+share/dexrl_ros, which does not follow a symlinked directory. So this script creates real
+directories share/dexrl_ros/{config,launch} holding one symlink per file into the source tree
+(as ``colcon build --symlink-install`` does: an edit of a source file is live, a new file needs a
+re-run, which ``make setup`` does when the file list changes), removes links whose source is
+gone, links lib/dexrl_ros and bin for the console scripts and checks that every executable
+exists. The executables are dexrl_ros/resources.py's EXECUTABLES, the package's one list.
 
 Usage: python tools/ament_layout.py PREFIX
 """
 
 import os
+import runpy
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGE = "dexrl_ros"
-EXECUTABLES = (
-    "hand_driver",
-    "safety_monitor",
-    "policy_executor",
-    "sample_collector",
-    "learner",
-    "bag_replay",
-    "dexrl",
-)
+_RES = runpy.run_path(str(ROOT / "dexrl_ros" / "resources.py"))
+PACKAGE = _RES["PACKAGE"]
+EXECUTABLES = tuple(_RES["EXECUTABLES"])
+#: share/dexrl_ros/<folder> <- the files of the source folder matching the pattern (setup.py's data_files)
+DATA_DIRS = {"config": "*.yaml", "launch": "*.launch.py"}
 
 
 def _link(target: Path, link: Path):
@@ -39,6 +41,19 @@ def _link(target: Path, link: Path):
     link.symlink_to(target)
 
 
+def _link_files(src_dir: Path, pattern: str, dst_dir: Path):
+    """dst_dir becomes a real directory with one link per file of src_dir matching pattern."""
+    if dst_dir.is_symlink():  # an older layout linked the whole directory: ros2 launch cannot see into it
+        dst_dir.unlink()
+    dst_dir.mkdir(parents=True, exist_ok=True)
+    wanted = {f.name: f for f in sorted(src_dir.glob(pattern)) if f.is_file()}
+    for name, f in wanted.items():
+        _link(f, dst_dir / name)
+    for old in dst_dir.iterdir():
+        if old.is_symlink() and old.name not in wanted:
+            old.unlink()  # its source file is gone (or no longer shipped)
+
+
 def main(argv):
     if len(argv) != 2:
         raise SystemExit(__doc__)
@@ -49,8 +64,8 @@ def main(argv):
     share = prefix / "share" / PACKAGE
     share.mkdir(parents=True, exist_ok=True)
     _link(ROOT / "package.xml", share / "package.xml")
-    _link(ROOT / "config", share / "config")
-    _link(ROOT / "launch", share / "launch")
+    for folder, pattern in DATA_DIRS.items():
+        _link_files(ROOT / folder, pattern, share / folder)
     for exe in EXECUTABLES:
         in_lib, in_bin = prefix / "lib" / PACKAGE / exe, prefix / "bin" / exe
         if in_lib.exists() and not in_lib.is_symlink():

@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import yaml
 
-from dexrl_ros.sim.env import PinchStabilizeEnv
+from dexrl_ros.sim.env import make_env
 from dexrl_ros.training import LearnerSession, learner_settings
 
 
@@ -33,7 +33,7 @@ def run(seed, backend, overrides, max_iterations=15):
     cfg, spi, _ = learner_settings(None, "stabilisation")
     cfg = dict(cfg, **overrides, seed=seed)
     session = LearnerSession(cfg, spi)
-    env = PinchStabilizeEnv(backend=backend)
+    env = make_env(backend=backend)  # TimeLimit ends the episodes at task.episode_steps
     rng = np.random.default_rng(seed + 100)
     history, episode = [], 0
     while not session.converged and session.iteration < max_iterations:

@@ -69,6 +69,7 @@ class Record:
 class TopicInfo:
     msgtype: str
     count: int
+    qos: list = field(default_factory=list)  # offered_qos_profiles recorded (rosbags Qos), if any
 
 
 # ---------------------------------------------------------------------------------------------
@@ -222,6 +223,7 @@ class Bag:
             self._types.add(c.msgtype, "ros2idl" if fmt == "IDL" else "ros2msg", c.msgdef.data if fmt != "NONE" else "")
             info = self.topics.setdefault(c.topic, TopicInfo(c.msgtype, 0))
             info.count += c.msgcount
+            info.qos.extend(getattr(c.ext, "offered_qos_profiles", None) or ())
         self._connections = list(reader.connections)
         self._check_types()
 

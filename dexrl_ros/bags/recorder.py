@@ -76,7 +76,9 @@ class EpisodeRecorder:
     """Segment a message stream into episode bags under ``run_dir``.
 
     topics: {topic: msgtype} of everything recorded (must include ``task_state_topic``);
-    latched_topics: topics whose latest message is repeated at the start of each episode.
+    latched_topics: topics whose latest message is repeated at the start of each episode;
+    qos: {topic: the QoS profile it is received with}, recorded as the topic's offered_qos_profiles
+    (:class:`~dexrl_ros.bags.writer.BagWriter`).
     ``on_message`` returns the list of :class:`EpisodeSummary` of the episodes it finished.
     """
 

@@ -1,15 +1,14 @@
 """Message types for bags: a rosbags typestore with the ROS 2 Jazzy types plus dexrl_msgs,
 registered from the package's .msg text (so their definitions are stored in every bag we write).
 
-The .msg files are looked up in the installed package (ament index: ``share/dexrl_msgs/msg``)
-and, failing that, in the source tree (``msg_defs/msg``).
+The .msg files are found by :func:`dexrl_ros.resources.msg_dir`, the package's one lookup: the
+installed package (ament index: ``share/dexrl_msgs/msg``), the source tree (``msg_defs/msg``),
+or the venv prefix.
 """
 
 from __future__ import annotations
 
 import functools
-import os
-import sys
 from pathlib import Path
 
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
@@ -32,33 +31,19 @@ TASK_STATE = "dexrl_msgs/msg/TaskState"
 EPISODE_SUMMARY = "dexrl_msgs/msg/EpisodeSummary"
 
 
-def msg_dirs() -> list[Path]:
-    """Candidate directories holding dexrl_msgs/*.msg, best first."""
-    dirs = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
+def msg_dir() -> Path:
+    """The directory holding dexrl_msgs/*.msg (FileNotFoundError naming where it looked)."""
+    from dexrl_ros.resources import msg_dir as lookup
 
-        dirs.append(Path(get_package_share_directory(PACKAGE)) / "msg")
-    except Exception:  # ament_index missing or package not installed
-        pass
-    prefix = Path(sys.prefix) / "share" / PACKAGE / "msg"
-    dirs.append(prefix)
-    for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if p:
-            dirs.append(Path(p) / "share" / PACKAGE / "msg")
-    dirs.append(Path(__file__).resolve().parents[2] / "msg_defs" / "msg")
-    return [d for d in dict.fromkeys(dirs) if d.is_dir() and any(d.glob("*.msg"))]
+    d = lookup(PACKAGE)
+    if not any(d.glob("*.msg")):
+        raise FileNotFoundError(f"no {PACKAGE} .msg files in {d}")
+    return d
 
 
 def dexrl_msg_texts() -> dict[str, str]:
     """{'dexrl_msgs/msg/Name': .msg text} for every message of the package."""
-    dirs = msg_dirs()
-    if not dirs:
-        raise FileNotFoundError(
-            f"cannot find the {PACKAGE} .msg files (looked in share/{PACKAGE}/msg of the ament "
-            "prefixes and in msg_defs/msg)"
-        )
-    return {f"{PACKAGE}/msg/{f.stem}": f.read_text() for f in sorted(dirs[0].glob("*.msg"))}
+    return {f"{PACKAGE}/msg/{f.stem}": f.read_text() for f in sorted(msg_dir().glob("*.msg"))}
 
 
 @functools.lru_cache(maxsize=1)

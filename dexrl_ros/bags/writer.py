@@ -17,6 +17,11 @@ and the ``.partial`` folder removed. A crash therefore loses at most the open ep
 Messages are written as raw CDR bytes (as a ``raw=True`` subscription delivers them). Custom types
 are registered from their .msg text (:mod:`dexrl_ros.bags.types`), so every bag carries the
 definitions it needs to be decoded without dexrl_msgs installed.
+
+Each topic records its ``offered_qos_profiles`` in rosbag2 Jazzy's format
+(:mod:`dexrl_ros.bags.qos`): the collector passes the QoS profiles it subscribes with, which are
+the profiles the graph's publishers offer (dexrl_ros.nodes.common), so ``ros2 bag play`` and
+``bag_replay`` publish ``policy`` and ``safety/status`` transient_local again.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from pathlib import Path
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
+from .qos import offered
 from .types import msgdef
 
 PARTIAL_PREFIX = "."
@@ -52,7 +58,9 @@ class BagWriter:
 
     ``topics`` maps topic name -> message type; further topics can be added with
     :meth:`add_topic`. Write with :meth:`write` (raw CDR bytes, timestamp in ns), finish with
-    :meth:`close` (returns the final path) or drop with :meth:`abort`.
+    :meth:`close` (returns the final path) or drop with :meth:`abort`. ``qos`` maps topic name
+    -> its QoS profile or list of profiles (rclpy ``QoSProfile``, rosbags ``Qos`` or a
+    metadata.yaml-style mapping); a topic without one records ``offered_qos_profiles: []``.
     """
 
     def __init__(self, final_path, topics=None, compress=True, custom_data=None, qos=None):
@@ -76,16 +84,18 @@ class BagWriter:
         for k, v in (custom_data or {}).items():
             self._writer.set_custom_data(str(k), str(v))
         self._writer.open()
-        self._qos = dict(qos or {})
+        self._qos = {str(t): offered(p) for t, p in (qos or {}).items()}
         self.connections = {}
         self.counts = {}
         for topic, msgtype in (topics or {}).items():
             self.add_topic(topic, msgtype)
         self.closed = False
 
-    def add_topic(self, topic: str, msgtype: str):
+    def add_topic(self, topic: str, msgtype: str, qos=None):
         if topic in self.connections:
             return self.connections[topic]
+        if qos is not None:
+            self._qos[topic] = offered(qos)
         text, rihs = msgdef(msgtype)
         conn = self._writer.add_connection(topic, msgtype, msgdef=text, rihs01=rihs,
                                            offered_qos_profiles=self._qos.get(topic, ()))
@@ -123,12 +133,13 @@ class BagWriter:
             self.closed = True
 
 
-def write_bag(path, messages, topics, compress=True, storage="mcap"):
+def write_bag(path, messages, topics, compress=True, storage="mcap", qos=None):
     """Write a whole bag at once: ``messages`` iterable of (topic, t_ns, cdr_bytes);
-    ``topics`` {topic: msgtype}. storage "mcap" (crash-safe via :class:`BagWriter`) or
-    "sqlite3" (plain rosbags writer, for tests and old-style bags)."""
+    ``topics`` {topic: msgtype}; ``qos`` {topic: profile(s)} as for :class:`BagWriter`.
+    storage "mcap" (crash-safe via :class:`BagWriter`) or "sqlite3" (plain rosbags writer, for
+    tests and old-style bags)."""
     if storage == "mcap":
-        w = BagWriter(path, topics, compress=compress)
+        w = BagWriter(path, topics, compress=compress, qos=qos)
         try:
             for topic, t, data in messages:
                 w.write(topic, t, data)
@@ -143,7 +154,8 @@ def write_bag(path, messages, topics, compress=True, storage="mcap"):
         conns = {}
         for topic, msgtype in topics.items():
             text, rihs = msgdef(msgtype)
-            conns[topic] = w.add_connection(topic, msgtype, msgdef=text, rihs01=rihs)
+            conns[topic] = w.add_connection(topic, msgtype, msgdef=text, rihs01=rihs,
+                                            offered_qos_profiles=offered((qos or {}).get(topic)))
         for topic, t, data in messages:
             w.write(conns[topic], int(t), data)
     return path

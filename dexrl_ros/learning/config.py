@@ -3,18 +3,31 @@
 ``load_config(path=None)`` returns the validated sections; ``learner_config(d)`` fills the defaults
 of a :class:`~dexrl_ros.learning.iteration.PolicyIteration` config. Any unknown key, wrong type or
 out-of-range value raises ValueError naming the key.
+
+``path=None`` reads the package's shipped config/learning.yaml, found by
+:func:`dexrl_ros.resources.config_file` (the ament index, or the source tree of an editable
+install), so it works the same from a source checkout and from a colcon install space.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-import os
 
 import yaml
 
-DEFAULT_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                            "config", "learning.yaml")
+
+def default_path():
+    """The shipped config/learning.yaml (FileNotFoundError naming where it looked)."""
+    from dexrl_ros.resources import config_file
+
+    return str(config_file("learning.yaml"))
+
+
+def __getattr__(name):  # DEFAULT_PATH, looked up when asked for (not at import)
+    if name == "DEFAULT_PATH":
+        return default_path()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _num(kind, lo=None, hi=None, lo_open=False, hi_open=False):
@@ -129,8 +142,11 @@ _STAB_SCHEMA = {
     "learner": ("learner", "required"),
     "steps_per_episode": (POSINT, "required"),
     "samples_per_iteration": (POSINT, "required"),
-    "W_s": (NONNEG, 1.0),
-    "W_a": (NONNEG, 1.0),
+}
+#: keys that used to be in a section and now live elsewhere: the error says where
+_MOVED = {
+    "stabilisation.W_s": "the pinch task's reward weights are sim.yaml's task.w_state (W_s diagonal)",
+    "stabilisation.W_a": "the pinch task's reward weights are sim.yaml's task.w_action (W_a diagonal)",
 }
 
 SECTIONS = {"toy_lstd_data_size": _TOY_LSTD_SCHEMA, "toy_policy_iteration": _TOY_PI_SCHEMA,
@@ -142,6 +158,9 @@ def _validate(d, schema, prefix):
         raise ValueError(f"{prefix or 'config'}: expected a mapping, got {type(d).__name__}")
     unknown = sorted(set(d) - set(schema))
     if unknown:
+        moved = _MOVED.get(prefix + unknown[0])
+        if moved:
+            raise ValueError(f"{prefix}{unknown[0]}: not a learning parameter any more; {moved}")
         raise ValueError(f"{prefix}{unknown[0]}: unknown key")
     out = {}
     for key, (check, default) in schema.items():
@@ -186,7 +205,7 @@ def validate_config(d):
 
 
 def load_config(path=None):
-    """Read and validate config/learning.yaml (or ``path``)."""
-    with open(path or DEFAULT_PATH) as f:
+    """Read and validate the shipped config/learning.yaml (or ``path``)."""
+    with open(path or default_path()) as f:
         d = yaml.safe_load(f)
     return validate_config(d)

@@ -2,7 +2,10 @@
 (scaled by ``rate``; ``rate: 0.0`` = as fast as possible), optional topic selection and
 remapping, start offset and loop; exits when done (unless ``loop``).
 
-Messages are published as the recorded CDR bytes (no re-encoding). Timing runs in a worker
+Messages are published as the recorded CDR bytes (no re-encoding), with the QoS the bag
+recorded for the topic (its ``offered_qos_profiles``, as ``ros2 bag play`` does: reliability and
+durability as recorded, so ``policy`` and ``safety/status`` are transient_local again); a topic
+recorded without QoS (older bags, other recorders) gets the graph's profile for its type. Timing runs in a worker
 thread that sleeps until each message is due (wall clock, monotonic); the achieved lateness is
 logged at the end. Bag reading is :mod:`dexrl_ros.bags.reader` (MCAP, sqlite3, run folders,
 truncated files).
@@ -73,25 +76,30 @@ class Replay(Node):
             raise ParameterError(f"parameter 'bag': {exc}") from None
         for w in self.report.warnings:
             self.get_logger().warning(w)
-        topics = {}
+        from dexrl_ros.bags.qos import replay_profile
+
+        topics, recorded_qos = {}, {}
         for b in bags:
             for t, info in b.topics.items():
                 if wanted is None or t in wanted:
                     topics.setdefault(t, info.msgtype)
+                    recorded_qos.setdefault(t, []).extend(info.qos)
             b.close()
         if wanted:
             for t in sorted(wanted - set(topics)):
                 self.get_logger().warning(f"topic {t} is not in the bag(s)")
-        self.pubs = {}
+        self.pubs, self.qos = {}, {}
         for topic, msgtype in sorted(topics.items()):
             try:
                 cls = _msg_class(msgtype)
             except (ImportError, AttributeError, ValueError):
                 self.get_logger().warning(f"topic {topic}: message type {msgtype} is not installed; not played")
                 continue
-            qos = (QOS_LATCHED if msgtype in LATCHED_TYPES else QOS_EVENTS if msgtype in EVENT_TYPES else
-                   QOS_SAMPLES if msgtype == TASK_STATE_TYPE else QOS_STREAM)
+            by_type = (QOS_LATCHED if msgtype in LATCHED_TYPES else QOS_EVENTS if msgtype in EVENT_TYPES else
+                       QOS_SAMPLES if msgtype == TASK_STATE_TYPE else QOS_STREAM)
+            qos = replay_profile(recorded_qos.get(topic), by_type)
             self.pubs[topic] = self.create_publisher(cls, self.remap.get(topic, topic), qos)
+            self.qos[topic] = qos
         if not self.pubs:
             raise ParameterError(f"parameter 'bag': nothing to play in {self.p['bag']}")
         self.bag_paths = [b.path for b in bags]
@@ -101,8 +109,10 @@ class Replay(Node):
         self.published = 0
         self.get_logger().info(
             f"playing {len(self.pubs)} topic(s) from {len(self.bag_paths)} bag(s) at rate "
-            f"{self.p['rate'] or 'max'}: " + ", ".join(f"{t}->{p.topic_name}" if p.topic_name != t else t
-                                                      for t, p in self.pubs.items()))
+            f"{self.p['rate'] or 'max'}: " + ", ".join(
+                (f"{t}->{p.topic_name}" if p.topic_name != t else t)
+                + f" ({self.qos[t].reliability.name.lower()}, {self.qos[t].durability.name.lower()})"
+                for t, p in self.pubs.items()))
         self.worker = threading.Thread(target=self._run, name="bag_replay", daemon=True)
         self.worker.start()
 

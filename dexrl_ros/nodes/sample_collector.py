@@ -84,16 +84,18 @@ class Collector(Node):
             if pname == "task_state_topic":
                 task_topic = topic
         self.run_dir = f"{self.p['output_dir']}/{run}"
+        # the QoS each topic is subscribed with (= what the graph's publishers offer): recorded
+        # in the bags as the topic's offered_qos_profiles
+        qos = {topic: QOS_LATCHED if is_latched else (QOS_SAMPLES if topic == task_topic else QOS_STREAM)
+               for topic, _, is_latched in wanted}
         self.recorder = EpisodeRecorder(self.run_dir, topics, task_topic, latched_topics=latched,
                                         compress=self.p["compression"],
                                         preroll_max=self.p["preroll_max_messages"],
                                         clock=self._now_ns if self._sim_time() else time.time_ns,
-                                        custom_data={"dexrl.run": run})
+                                        custom_data={"dexrl.run": run}, qos=qos)
         self.cb_ns = 0
         self.subs = [
-            self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
-                                     QOS_LATCHED if is_latched else
-                                     (QOS_SAMPLES if topic == task_topic else QOS_STREAM), raw=True)
+            self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic), qos[topic], raw=True)
             for topic, msgtype, is_latched in wanted
         ]
         self.pub = self.create_publisher(EpisodeSummary, self.p["episodes_topic"], QOS_EVENTS)

@@ -1,7 +1,9 @@
 """Configuration of the simulated hand and the task: defaults, merging and validation.
 
-``load_config(source)`` takes ``None`` (defaults), a dict (``config/sim.yaml``-shaped, possibly
-partial) or a path to such a YAML file, and returns a complete, validated, deep-copied dict.
+``load_config(source)`` takes ``None`` (the package's shipped ``config/sim.yaml``, found by
+:func:`dexrl_ros.resources.config_file`), a dict (``config/sim.yaml``-shaped, possibly partial,
+over the built-in defaults) or a path to such a YAML file, and returns a complete, validated,
+deep-copied dict.
 Every bad value raises ``ValueError`` naming the parameter, e.g. ``object.width``.
 """
 
@@ -90,9 +92,11 @@ SHAPES = ("box", "cylinder")
 
 
 def default_config_path():
-    """config/sim.yaml of the source tree (may not exist in an installed package)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    return os.path.normpath(os.path.join(here, "..", "..", "config", "sim.yaml"))
+    """The shipped config/sim.yaml (source tree or installed share dir; FileNotFoundError naming
+    where it looked). ``load_config(None)`` reads it, so an edit of that file takes effect."""
+    from dexrl_ros.resources import config_file
+
+    return str(config_file("sim.yaml"))
 
 
 def _merge(base, override, prefix=""):
@@ -111,6 +115,8 @@ def _merge(base, override, prefix=""):
 def load_config(source=None, **overrides):
     """Complete validated config from None / dict / YAML path, plus top-level keyword overrides."""
     cfg = copy.deepcopy(DEFAULTS)
+    if source is None:
+        source = default_config_path()
     if source is not None:
         if isinstance(source, (str, os.PathLike)):
             import yaml

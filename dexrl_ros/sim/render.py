@@ -141,9 +141,9 @@ def trace_png(path, backend="kinematic", seed=0, policy="random", config=None):
 def width_sweep(backend="mujoco", widths=(0.02, 0.025, 0.03, 0.035, 0.04, 0.045), episodes=20, policy="pcontrol", config=None, seed=0):
     """Does one fixed policy fit various object widths? Per width: mean return, mean episode
     length and end reasons of ``episodes`` episodes (seeds seed .. seed+episodes-1)."""
-    from .env import PinchStabilizeEnv
+    from .env import make_env
 
-    env = PinchStabilizeEnv(backend=backend, config=config)
+    env = make_env(backend=backend, config=config)  # TimeLimit: the episodes end at task.episode_steps
     rows = []
     try:
         for w in widths:
@@ -153,7 +153,7 @@ def width_sweep(backend="mujoco", widths=(0.02, 0.025, 0.03, 0.035, 0.04, 0.045)
                 _, info = env.reset(seed=seed + ep, options={"object_width": w})
                 ret, n, end = 0.0, 0, "truncated"
                 while True:
-                    a = _policy_action(policy, info, cfg=env.cfg, rng=rng)
+                    a = _policy_action(policy, info, cfg=env.unwrapped.cfg, rng=rng)
                     _, r, term, trunc, info = env.step(a)
                     ret += r
                     n += 1

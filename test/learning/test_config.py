@@ -16,7 +16,21 @@ def test_default_config_loads_with_thesis_values():
     assert ds["state_grid"] + ds["action_grid"] == [5, 5, 5] and ds["validation_size"] == 100000
     st = cfg["stabilisation"]
     assert st["learner"]["state_grid"] == [5, 5, 3] and st["learner"]["action_grid"] == [3, 3]
-    assert st["W_a"] == 100.0 and st["samples_per_iteration"] == 2000 and st["steps_per_episode"] == 100
+    assert st["samples_per_iteration"] == 2000 and st["steps_per_episode"] == 100
+
+
+@pytest.mark.parametrize("key,where", [("W_s", "task.w_state"), ("W_a", "task.w_action")])
+def test_stabilisation_reward_weights_are_sim_yaml_s(key, where):
+    """The chapter-4 reward is computed from sim.yaml's weights; learning.yaml must not pretend
+    to set them (an edit there would change nothing), and the error says where they live."""
+    with open(DEFAULT_PATH) as f:
+        d = yaml.safe_load(f)
+    assert key not in d["stabilisation"]
+    d["stabilisation"][key] = 1.0
+    with pytest.raises(ValueError, match=rf"stabilisation\.{key}: .*sim\.yaml's {where}"):
+        validate_config(d)
+    # the toy system's own reward (eq 2.2) keeps its W_s / W_a: they are read there
+    assert "W_s" in load_config()["toy_policy_iteration"]
 
 
 @pytest.mark.parametrize("path,value,match", [

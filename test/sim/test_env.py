@@ -1,6 +1,10 @@
-"""Gymnasium environment: checker, terminations, reproducibility, validation, long-run stability."""
+"""Gymnasium environment: checker (headless, no GL variable set), Gymnasium conventions (TimeLimit,
+reward terms in info, render_mode), terminations, reproducibility, validation, long-run stability."""
 
 import collections
+import os
+import subprocess
+import sys
 
 import gymnasium
 import mujoco
@@ -9,24 +13,129 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import dexrl_ros  # noqa: F401  (registers the env id)
+from dexrl_ros.sim import env as env_module
 from dexrl_ros.sim import task
 from dexrl_ros.sim.backend import make_backend
 from dexrl_ros.sim.config import load_config
-from dexrl_ros.sim.env import PinchStabilizeEnv
+from dexrl_ros.sim.env import PinchStabilizeEnv, make_env
 
+GL_VARIABLES = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")
 
-@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
-def test_env_checker_passes(backend):
-    env = PinchStabilizeEnv(backend=backend)
-    check_env(env, skip_render_check=True)
+_CHECK_ENV_HEADLESS = """
+import gymnasium, numpy as np, os
+import dexrl_ros
+from gymnasium.utils.env_checker import check_env
+for backend in ("mujoco", "kinematic"):
+    env = gymnasium.make(dexrl_ros.ENV_ID, backend=backend)
+    assert env.unwrapped.render_mode is None
+    check_env(env.unwrapped)   # made through gymnasium.make: also checks every declared render mode
     env.close()
+env = gymnasium.make(dexrl_ros.ENV_ID, render_mode="rgb_array", width=160, height=120)
+env.reset(seed=0)
+img = env.render()
+print("platform", env.unwrapped._renderer.platform, "shape", img.shape, img.dtype, "std", float(img.std()))
+print("MUJOCO_GL", os.environ.get("MUJOCO_GL"))
+env.close()
+"""
 
 
-def test_registered_id_makes_the_env():
-    env = gymnasium.make("dexrl_ros/PinchStabilize-v0", backend="kinematic")
+def test_check_env_passes_headless_without_any_gl_variable():
+    """A fresh process on this display-less machine, no MUJOCO_GL / PYOPENGL_PLATFORM / DISPLAY:
+    check_env passes on both backends, render checks included, and the MuJoCo hand renders."""
+    env = {k: v for k, v in os.environ.items() if k not in GL_VARIABLES}
+    r = subprocess.run([sys.executable, "-c", _CHECK_ENV_HEADLESS], env=env, capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stdout + r.stderr
+    line = [x for x in r.stdout.splitlines() if x.startswith("platform")][0].split()
+    assert line[1] in env_module.HEADLESS_GL, r.stdout
+    assert line[3:6] == ["(120,", "160,", "3)"] and line[6] == "uint8", r.stdout
+    assert float(line[-1]) > 5.0, "the rendered image is flat: nothing drawn"
+    assert "MUJOCO_GL None" in r.stdout  # chosen by the env, not by setting the user's environment
+
+
+def test_render_mode_defaults_to_none_and_only_mujoco_renders():
+    env = PinchStabilizeEnv(backend="kinematic")
+    assert env.render_mode is None and env.metadata["render_modes"] == []
+    env.reset(seed=0)
+    assert env.render() is None
+    with pytest.raises(ValueError, match="render_mode"):
+        PinchStabilizeEnv(backend="kinematic", render_mode="rgb_array")
+    with pytest.raises(ValueError, match="render_mode"):
+        PinchStabilizeEnv(backend="mujoco", render_mode="human")
+    assert PinchStabilizeEnv.metadata["render_modes"] == ["rgb_array"]
+
+
+def test_gl_platform_choice_and_error_names_what_was_tried(monkeypatch):
+    assert env_module.gl_candidates({}) == ["egl", "osmesa"]
+    assert env_module.gl_candidates({"DISPLAY": ":0"}) == ["glfw", "egl", "osmesa"]
+    assert env_module.gl_candidates({"MUJOCO_GL": "osmesa", "DISPLAY": ":0"}) == ["osmesa"]
+    assert env_module.gl_candidates({"PYOPENGL_PLATFORM": "egl"}) == ["egl"]
+    monkeypatch.setattr(env_module.ctypes.util, "find_library", lambda name: None)
+    with pytest.raises(RuntimeError) as err:
+        env_module.make_gl_context(64, 64, environ={})
+    text = str(err.value)
+    assert "egl: libEGL not found" in text and "osmesa: libOSMesa not found" in text
+    assert "libegl1" in text and "libosmesa6" in text and "MUJOCO_GL" in text
+    with pytest.raises(RuntimeError, match="bogus: ValueError: unknown GL platform"):
+        env_module.make_gl_context(64, 64, environ={"MUJOCO_GL": "bogus"})
+
+
+def test_registered_with_time_limit_and_the_env_never_truncates_itself():
+    spec = gymnasium.spec(dexrl_ros.ENV_ID)
+    assert spec.max_episode_steps == load_config(None)["task"]["episode_steps"] == 100
+    env = gymnasium.make(dexrl_ros.ENV_ID, backend="kinematic")
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     assert env.action_space.shape == (2,) and env.action_space.high[0] == pytest.approx(0.1)
+    steps, trunc, term = 0, False, False
+    while not (trunc or term):
+        obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+        steps += 1
+    assert trunc and not term and steps == 100  # TimeLimit, at the registered limit
+    env.close()
+    raw = PinchStabilizeEnv(backend="kinematic")  # unwrapped: no time limit of its own
+    raw.reset(seed=0)
+    for _ in range(150):
+        _, _, term, trunc, info = raw.step(np.zeros(2))
+        assert trunc is False
+        if term:
+            break
+    assert info["step"] > 100 or term
+    short = make_env(backend="kinematic", config={"task": {"episode_steps": 7}})
+    short.reset(seed=0)
+    n = 0
+    while True:
+        *_, term, trunc, _ = short.step(np.zeros(2, np.float32))
+        n += 1
+        if term or trunc:
+            break
+    assert (n, trunc) == (7, True)
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_reward_terms_in_info_add_up_to_the_reward(backend):
+    env = PinchStabilizeEnv(backend=backend)
+    _, info = env.reset(seed=3)
+    assert info["reward_ctrl"] == 0.0 and info["termination_reason"] == info["reason"] == "none"
+    rng = np.random.default_rng(0)
+    seen_terminal = False
+    for _ in range(300):
+        a = rng.uniform(-0.1, 0.1, 2)
+        _, r, term, _, info = env.step(a)
+        terms = [info[k] for k in ("reward_dx", "reward_pressure", "reward_ctrl", "reward_terminal")]
+        assert sum(terms) == pytest.approx(r, rel=1e-12, abs=1e-12)
+        assert all(t <= 0.0 for t in terms)
+        w_a = env.cfg["task"]["w_action"]
+        assert info["reward_ctrl"] == pytest.approx(-(w_a[0] * a[0] ** 2 + w_a[1] * a[1] ** 2))
+        assert info["termination_reason"] == info["reason"]
+        if term:
+            assert info["reward_terminal"] == -env.cfg["task"]["terminal_cost"]
+            assert info["termination_reason"] in ("over_pressure", "workspace_exit", "contact_lost")
+            seen_terminal = True
+            env.reset(seed=int(rng.integers(1000)))
+        else:
+            assert info["reward_terminal"] == 0.0
+    assert seen_terminal
     env.close()
 
 
@@ -57,7 +166,7 @@ def test_same_seed_same_trajectory(backend):
 
 @pytest.mark.parametrize("backend,episodes", [("kinematic", 150), ("mujoco", 25)])
 def test_random_episodes_terminate_with_documented_reasons(backend, episodes):
-    env = PinchStabilizeEnv(backend=backend)
+    env = make_env(backend=backend)  # TimeLimit truncates at task.episode_steps
     reasons = collections.Counter()
     for ep in range(episodes):
         obs, r, term, trunc, info = None, 0.0, False, False, {}
@@ -70,10 +179,10 @@ def test_random_episodes_terminate_with_documented_reasons(backend, episodes):
         if term:
             assert info["reason"] in ("over_pressure", "workspace_exit", "contact_lost")
             assert task.REASON_CODES[info["reason"]] == info["reason_code"]
-            assert r <= -env.cfg["task"]["terminal_cost"]  # high cost on the last sample
+            assert r <= -env.unwrapped.cfg["task"]["terminal_cost"]  # high cost on the last sample
             reasons[info["reason"]] += 1
         else:
-            assert info["reason"] == "none" and info["step"] == env.cfg["task"]["episode_steps"]
+            assert info["reason"] == "none" and info["step"] == env.unwrapped.cfg["task"]["episode_steps"]
             reasons["truncated"] += 1
     assert reasons["over_pressure"] > 0 and reasons["contact_lost"] > 0, reasons
 

@@ -29,7 +29,22 @@ rosbag2_bagfile_information:
   - message_count: 30
     topic_metadata:
       name: /tactile
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1000
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: dexrl_msgs/msg/BioTacArray
       type_description_hash: 
@@ -37,7 +52,22 @@ rosbag2_bagfile_information:
   - message_count: 30
     topic_metadata:
       name: /fingertips
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1000
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: dexrl_msgs/msg/FingertipState
       type_description_hash: 
@@ -45,7 +75,22 @@ rosbag2_bagfile_information:
   - message_count: 30
     topic_metadata:
       name: /joint_states
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1000
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: sensor_msgs/msg/JointState
       type_description_hash: 
@@ -53,7 +98,22 @@ rosbag2_bagfile_information:
   - message_count: 29
     topic_metadata:
       name: /command
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1000
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: dexrl_msgs/msg/FingertipCommand
       type_description_hash: 
@@ -61,7 +121,22 @@ rosbag2_bagfile_information:
   - message_count: 30
     topic_metadata:
       name: /task_state
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 10000
+        durability: transient_local
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: dexrl_msgs/msg/TaskState
       type_description_hash: 
@@ -69,7 +144,22 @@ rosbag2_bagfile_information:
   - message_count: 2
     topic_metadata:
       name: /safety/status
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1
+        durability: transient_local
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: dexrl_msgs/msg/SafetyStatus
       type_description_hash: 
@@ -77,7 +167,22 @@ rosbag2_bagfile_information:
   - message_count: 1
     topic_metadata:
       name: /policy
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 0
+          sec: 0
+        depth: 1
+        durability: transient_local
+        history: keep_last
+        lifespan:
+          nsec: 0
+          sec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          nsec: 0
+          sec: 0
+        reliability: reliable
       serialization_format: cdr
       type: dexrl_msgs/msg/PolicyParams
       type_description_hash: 
