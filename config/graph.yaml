@@ -1,9 +1,14 @@
 # The stabilisation graph: which nodes `dexrl launch config/graph.yaml` starts, with which
-# parameter files (the same set launch/stabilize.launch.py starts on a full ROS 2 install).
+# parameter files: the one node list of the graph, read by launch/stabilize.launch.py too.
 # The graph ends when the learner exits with 0 (converged); any other node exiting is a failure.
 graph:
   namespace: ""
   until: learner
+  # s from SIGINT to SIGTERM at shutdown, for every node (dexrl launch and ros2 launch alike).
+  # Measured worst SIGINT -> exit: 6.6 s, the learner interrupted mid-iteration (it finishes the
+  # iteration first) with the machine loaded ~9 on 2 cores; other nodes <= 1.6 s. launch's
+  # default, 5 s, escalated such a learner to SIGTERM.
+  sigterm_timeout: 15.0
   nodes:
     - executable: hand_driver
       params_file: config/hand_driver.yaml

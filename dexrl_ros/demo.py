@@ -30,12 +30,9 @@ def register(subparsers):
 def _graph_file(arg):
     if arg:
         return Path(arg)
-    here = Path(__file__).resolve().parent.parent / "config" / "graph.yaml"
-    if here.is_file():
-        return here
-    from ament_index_python.packages import get_package_share_directory
+    from dexrl_ros.resources import config_file  # the package's one lookup of shipped files
 
-    return Path(get_package_share_directory("dexrl_ros")) / "config" / "graph.yaml"
+    return config_file("graph.yaml")
 
 
 def run(args):

@@ -31,7 +31,6 @@ malformed graph file is rejected with a message naming the problem.
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -62,10 +61,10 @@ class NodeSpec:
     may_exit: bool = False
 
     def command(self, namespace="", overrides=()):
-        exe = shutil.which(self.executable) or self.executable
-        here = Path(sys.executable).parent / self.executable
-        if here.exists():
-            exe = str(here)
+        try:
+            exe = str(resources.executable(self.executable))  # as ros2 run finds it
+        except FileNotFoundError:
+            exe = self.executable  # Popen then fails with a message naming it
         cmd = [exe, "--ros-args"]
         if self.params_file is not None:
             cmd += ["--params-file", str(self.params_file)]

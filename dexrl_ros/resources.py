@@ -117,6 +117,26 @@ def msg_dir(package: str = MSG_PACKAGE) -> Path:
     return share_dir(package, must_have="msg") / "msg"
 
 
+def executable(name: str) -> Path:
+    """The installed console script ``name``, found as ``ros2 run`` finds it: <prefix>/lib/dexrl_ros/
+    of the ament index's dexrl_ros prefix first, then next to the running Python (the venv's
+    bin), then sys.prefix/lib/dexrl_ros, then PATH. FileNotFoundError names the places looked in."""
+    import shutil
+
+    looked = []
+    share = _ament_index(PACKAGE)
+    if share is not None:
+        looked.append(share.parent.parent / "lib" / PACKAGE / name)
+    looked += [Path(sys.executable).parent / name, Path(sys.prefix) / "lib" / PACKAGE / name]
+    for c in looked:
+        if c.is_file() and os.access(c, os.X_OK):
+            return c
+    found = shutil.which(name)
+    if found:
+        return Path(found)
+    raise FileNotFoundError(f"executable {name!r} not found (looked in {', '.join(map(str, looked))} and PATH)")
+
+
 def find_file(path, search=()) -> Path:
     """A file named by a user (a parameter file in a graph file, say): an absolute path as is;
     a relative one in each folder of ``search`` in turn, then in the package's share directory

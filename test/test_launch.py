@@ -16,9 +16,9 @@ import pytest
 
 from dexrl_ros import launcher, resources
 
-#: worst SIGINT -> exit time of a graph node measured by the ros helper (docs in the report and
-#: config/graph.yaml); sigterm_timeout must cover it with a margin
-MEASURED_WORST_SHUTDOWN_S = 7.0
+#: worst SIGINT -> exit time of a graph node, measured (config/graph.yaml says how): the learner
+#: interrupted mid-iteration under load; sigterm_timeout must cover it with a margin
+MEASURED_WORST_SHUTDOWN_S = 6.6
 
 
 class _Recorded:
@@ -83,7 +83,7 @@ def test_launch_file_starts_the_graph_yaml_nodes(described):
         assert files == [str(s.params_file)] and s.params_file.is_file()
         assert n.kwargs["ros_arguments"] == s.ros_args
         assert float(n.kwargs["sigterm_timeout"]) == graph.sigterm_timeout
-    assert graph.sigterm_timeout >= MEASURED_WORST_SHUTDOWN_S + 3.0
+    assert graph.sigterm_timeout >= 2 * MEASURED_WORST_SHUTDOWN_S
     driver = nodes[[s.executable for s in graph.nodes].index("hand_driver")]
     overrides = [p for p in driver.kwargs["parameters"] if isinstance(p, dict)]
     assert overrides and overrides[0]["backend"].args == ("backend",)

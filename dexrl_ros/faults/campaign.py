@@ -73,12 +73,9 @@ PDC_EMERGENCY = 2280.0
 
 
 def _config(name):
-    p = PKG_ROOT / "config" / name
-    if p.is_file():
-        return p
-    from ament_index_python.packages import get_package_share_directory  # installed layout
+    from dexrl_ros.resources import config_file  # the package's one lookup of shipped files
 
-    return Path(get_package_share_directory("dexrl_ros")) / "config" / name
+    return config_file(name)
 
 
 @dataclass
