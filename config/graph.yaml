@@ -5,10 +5,11 @@ graph:
   namespace: ""
   until: learner
   # s from SIGINT to SIGTERM at shutdown, for every node (dexrl launch and ros2 launch alike).
-  # Measured worst SIGINT -> exit: 6.6 s, the learner interrupted mid-iteration (it finishes the
-  # iteration first) with the machine loaded ~9 on 2 cores; other nodes <= 1.6 s. launch's
-  # default, 5 s, escalated such a learner to SIGTERM.
-  sigterm_timeout: 15.0
+  # Measured worst SIGINT -> exit, 2 cores shared with other work: under dexrl launch 6.6 s (the
+  # learner interrupted mid-iteration finishes it first; load ~9; other nodes <= 1.6 s); under
+  # upstream ros2 launch 9.8 s (load ~19: all five nodes took 6-10 s). launch's default, 5 s,
+  # escalated them to SIGTERM.
+  sigterm_timeout: 20.0
   nodes:
     - executable: hand_driver
       params_file: config/hand_driver.yaml

@@ -16,9 +16,9 @@ import pytest
 
 from dexrl_ros import launcher, resources
 
-#: worst SIGINT -> exit time of a graph node, measured (config/graph.yaml says how): the learner
-#: interrupted mid-iteration under load; sigterm_timeout must cover it with a margin
-MEASURED_WORST_SHUTDOWN_S = 6.6
+#: worst SIGINT -> exit time of a graph node, measured (config/graph.yaml says how): under upstream
+#: ros2 launch with the machine heavily loaded; sigterm_timeout must cover it with a margin
+MEASURED_WORST_SHUTDOWN_S = 9.8
 
 
 class _Recorded:
