@@ -5,7 +5,13 @@ from __future__ import annotations
 import json
 import sys
 
-from ..learning.config import load_config
+from ..learning.config import learner_config, load_config
+
+
+def policy_iteration_methods():
+    from .policy_iteration import METHODS
+
+    return METHODS
 
 
 def _common(p, default_reps):
@@ -58,11 +64,40 @@ def _policy_iteration(args):
         over["epsilon_greedy"] = args.epsilon_greedy
     if args.reps_data is not None:
         over["reps_data"] = args.reps_data
-    _, summary = policy_iteration.run(cfg, args.seed, reps, args.out, over, progress=not args.no_progress)
+    if args.ridge is not None:
+        over["ridge"] = args.ridge
+    if args.lambda_fixed is not None:
+        over["lambda_fixed"] = args.lambda_fixed
+    try:
+        learner_config(dict(cfg["learner"], **over))  # bad overrides: one clear error before any run
+    except ValueError as exc:
+        print(f"policy-iteration: {exc}", file=sys.stderr)
+        return 2
+    methods = tuple(args.methods) if args.methods else policy_iteration.METHODS
+    _, summary = policy_iteration.run(cfg, args.seed, reps, args.out, over, progress=not args.no_progress,
+                                      methods=methods)
     for method, c in summary.items():
+        f = c["final_reward"]
         print(f"{method:<15} eval reward: initial {c['eval_reward'][0]:.4f} -> final {c['eval_reward'][-1]:.4f} "
-              f"(+- {c['eval_reward_se'][-1]:.4f}); mean/greedy action final {c['eval_reward_mean'][-1]:.4f}")
+              f"(+- {c['eval_reward_se'][-1]:.4f}); mean of the last {f['window']} iterations "
+              f"{f['mean']:.4f} +- {f['se']:.4f}; mean/greedy action final {c['eval_reward_mean'][-1]:.4f}")
     print(json.dumps({"out": args.out}))
+    return 0
+
+
+def _compare(args):
+    from . import policy_iteration
+
+    try:
+        rows = policy_iteration.compare(args.outs, args.method)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"compare: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.method}: final reward = mean eval reward of the last {policy_iteration.FINAL_WINDOW} iterations "
+          f"(mean +- s.e. over repetitions; difference to the first run paired by repetition)")
+    for r in rows:
+        diff = "" if r["diff"] is None else f"   diff {r['diff']:+.4f} +- {r['diff_se']:.4f}"
+        print(f"{r['out']:<40} n = {r['repetitions']:<4} {r['mean']:.4f} +- {r['se']:.4f}{diff}")
     return 0
 
 
@@ -79,5 +114,14 @@ def register(subparsers):
     b.add_argument("--epsilon-greedy", type=float, default=None, help="exploration probability of epsilon-greedy")
     b.add_argument("--reps-data", choices=("latest", "window"), default=None,
                    help="AC-REPS on the latest batch (default) or on a window of all recent samples")
+    b.add_argument("--ridge", type=float, default=None, help="ridge of the eq 2.20 mean fit (override config)")
+    b.add_argument("--lambda-fixed", type=float, default=None,
+                   help="the fixed LSTD regularisation lambda of eq 2.15 (override config)")
+    b.add_argument("--methods", nargs="+", choices=policy_iteration_methods(), default=None,
+                   help="improvement steps to run (default: all of them)")
     b.set_defaults(func=_policy_iteration)
+    c = sub.add_parser("compare", help="Fig 3.4 runs side by side: final reward and paired differences")
+    c.add_argument("outs", nargs="+", help="output folders of `experiment policy-iteration` (first = baseline)")
+    c.add_argument("--method", default="acreps", help="which method's rows to compare (default acreps)")
+    c.set_defaults(func=_compare)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

@@ -7,6 +7,11 @@ improves the policy. After every iteration the policy is evaluated on ``eval_epi
 ``eval_steps`` steps (fixed evaluation seed per repetition: common random numbers):
 ``eval_reward`` runs the policy as executed (Gaussian sample / epsilon-greedy), ``eval_reward_mean``
 its deterministic version (Gaussian mean / greedy).
+
+The summary's ``final_reward`` is, per repetition, the mean ``eval_reward`` of the last
+``FINAL_WINDOW`` iterations; its mean and standard error over repetitions are the figure's headline
+number. :func:`compare` sets several runs (one setting changed at a time) side by side, with the
+paired difference to the first: the runs share their random numbers repetition by repetition.
 """
 
 from __future__ import annotations
@@ -21,19 +26,21 @@ from ..learning.toy import ToySystem
 from . import write_csv
 
 METHODS = ("acreps", "epsilon_greedy")
+FINAL_WINDOW = 5
 FIELDS = ("repetition", "method", "iteration", "n_samples", "eval_reward", "eval_reward_mean",
           "batch_reward", "trace_sigma", "kl", "lam")
 
 
-def run_repetition(cfg, rep_seed, learner_overrides=None):
-    """Both methods for one repetition; returns CSV row dicts (iteration 0 = the initial policy)."""
+def run_repetition(cfg, rep_seed, learner_overrides=None, methods=METHODS):
+    """The methods (default both) for one repetition; returns CSV row dicts (iteration 0 = the
+    initial policy). A method's rows do not depend on whether the other one ran."""
     rows = []
     ss = rep_seed if isinstance(rep_seed, np.random.SeedSequence) else np.random.SeedSequence(rep_seed)
     env_seed, eval_seed, learner_seed = (int(s.generate_state(1)[0]) for s in ss.spawn(3))
     toy = ToySystem(cfg["noise_variance"], cfg["W_s"], cfg["W_a"], cfg["learner"]["state_lower"],
                     cfg["learner"]["state_upper"], cfg["learner"]["action_lower"], cfg["learner"]["action_upper"])
     episodes = max(1, cfg["samples_per_iteration"] // cfg["steps_per_episode"])
-    for method in METHODS:
+    for method in methods:
         lc = dict(cfg["learner"])
         lc.update(learner_overrides or {})
         lc["improvement"] = method
@@ -60,18 +67,60 @@ def run_repetition(cfg, rep_seed, learner_overrides=None):
     return rows
 
 
+def series(rows, method, key):
+    """(repetitions, iterations, values (n_repetitions, n_iterations)) of one column of one method.
+
+    A run that converged early (tr(Sigma) below the tolerance) keeps its last policy: its last
+    value is carried forward to the largest iteration of any run, so every iteration's mean is
+    over all repetitions (a plain per-iteration mean would drop the converged runs, good or bad).
+    """
+    sel = [r for r in rows if r["method"] == method]
+    reps = sorted({int(r["repetition"]) for r in sel})
+    its = list(range(max(int(r["iteration"]) for r in sel) + 1)) if sel else []
+    values = np.full((len(reps), len(its)), np.nan)
+    index = {rep: i for i, rep in enumerate(reps)}
+    for r in sel:
+        values[index[int(r["repetition"])], int(r["iteration"])] = float(r[key])
+    for i in range(len(reps)):
+        for j in range(1, len(its)):
+            if np.isnan(values[i, j]) and not np.isnan(values[i, j - 1]):
+                values[i, j] = values[i, j - 1]
+    return reps, its, values
+
+
+def final_rewards(rows, method, window=FINAL_WINDOW):
+    """Per repetition: the mean eval_reward of the last ``window`` iterations (early-converged runs
+    carried forward, see :func:`series`). Returns (repetitions, values)."""
+    reps, _, values = series(rows, method, "eval_reward")
+    return reps, values[:, -window:].mean(axis=1) if reps else np.zeros(0)
+
+
+def _mean_se(x):
+    x = np.asarray(x, dtype=float)
+    return float(np.mean(x)), float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else 0.0
+
+
 def summarise(rows):
-    """Mean and standard error of the evaluation reward per method and iteration."""
+    """Mean and standard error over repetitions of the evaluation reward per method and iteration
+    (early-converged runs carried forward, see :func:`series`), and the final reward (see the
+    module docstring). Rows need their repetition set."""
     out = {}
     for method in METHODS:
-        sel = [r for r in rows if r["method"] == method]
-        its = sorted({r["iteration"] for r in sel})
+        if not any(r["method"] == method for r in rows):
+            continue
         curve = {}
         for key in ("eval_reward", "eval_reward_mean", "trace_sigma"):
-            vals = [np.array([r[key] for r in sel if r["iteration"] == i], dtype=float) for i in its]
-            curve[key] = [float(np.mean(v)) for v in vals]
-            curve[key + "_se"] = [float(np.std(v, ddof=1) / np.sqrt(v.size)) if v.size > 1 else 0.0 for v in vals]
+            reps, its, values = series(rows, method, key)
+            stats = [_mean_se(values[:, j]) for j in range(len(its))]
+            curve[key] = [m for m, _ in stats]
+            curve[key + "_se"] = [se for _, se in stats]
         curve["iterations"] = its
+        n_its = np.array([sum(1 for r in rows if r["method"] == method and int(r["repetition"]) == rep) - 1
+                          for rep in reps])
+        curve["converged_early"] = int(np.sum(n_its < its[-1]))
+        _, final = final_rewards(rows, method)
+        m, se = _mean_se(final)
+        curve["final_reward"] = {"window": FINAL_WINDOW, "mean": m, "se": se, "per_repetition": final.tolist()}
         out[method] = curve
     return out
 
@@ -97,8 +146,9 @@ def plot(summary, path, repetitions):
     axes[0].set_title(f"learning curves, mean +- s.e. of {repetitions} runs", fontsize=9)
     axes[0].legend(fontsize=7)
     axes[0].grid(alpha=0.3)
-    c = summary["acreps"]
-    axes[1].semilogy(c["iterations"], c["trace_sigma"], "o-", ms=3)
+    c = summary.get("acreps")
+    if c is not None:
+        axes[1].semilogy(c["iterations"], c["trace_sigma"], "o-", ms=3)
     axes[1].set_xlabel("iteration")
     axes[1].set_ylabel("tr(Sigma) of the AC-REPS policy")
     axes[1].grid(alpha=0.3, which="both")
@@ -107,7 +157,7 @@ def plot(summary, path, repetitions):
     plt.close(fig)
 
 
-def run(cfg, seed, repetitions, out, learner_overrides=None, progress=True):
+def run(cfg, seed, repetitions, out, learner_overrides=None, progress=True, methods=METHODS):
     """All repetitions; writes policy_iteration.csv, policy_iteration_summary.json, policy_iteration.png."""
     from tqdm import tqdm
 
@@ -115,12 +165,51 @@ def run(cfg, seed, repetitions, out, learner_overrides=None, progress=True):
     rows = []
     seeds = np.random.SeedSequence(seed).spawn(repetitions)
     for rep in tqdm(range(repetitions), desc="policy-iteration", disable=not progress):
-        for r in run_repetition(cfg, seeds[rep], learner_overrides):
+        for r in run_repetition(cfg, seeds[rep], learner_overrides, methods):
             r["repetition"] = rep
             rows.append(r)
     write_csv(rows, os.path.join(out, "policy_iteration.csv"), FIELDS)
     summary = summarise(rows)
     with open(os.path.join(out, "policy_iteration_summary.json"), "w") as f:
-        json.dump(summary, f, indent=1)
+        json.dump(dict(summary, settings={"seed": seed, "repetitions": repetitions,
+                                          "learner_overrides": dict(learner_overrides or {})}), f, indent=1)
     plot(summary, os.path.join(out, "policy_iteration.png"), repetitions)
     return rows, summary
+
+
+def read_rows(out):
+    """The rows of ``out/policy_iteration.csv`` (numbers as floats, repetition and iteration as int)."""
+    import csv
+
+    with open(os.path.join(out, "policy_iteration.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k in FIELDS:
+            if k in ("repetition", "iteration", "n_samples"):
+                r[k] = int(r[k])
+            elif k != "method":
+                r[k] = float(r[k])
+    return rows
+
+
+def compare(outs, method="acreps"):
+    """Final reward of several runs of one method, and the paired difference to the first run.
+
+    Returns one dict per run: out, repetitions, mean, se, diff, diff_se (diff = this run minus the
+    first, repetition by repetition, over the repetitions both have; None for the first run).
+    """
+    base_reps, base = final_rewards(read_rows(outs[0]), method)
+    result = []
+    for k, out in enumerate(outs):
+        reps, final = final_rewards(read_rows(out), method)
+        if not reps:
+            raise ValueError(f"{out}: no rows of method {method!r}")
+        m, se = _mean_se(final)
+        row = {"out": out, "repetitions": len(reps), "mean": m, "se": se, "diff": None, "diff_se": None}
+        if k:
+            common = sorted(set(reps) & set(base_reps))
+            if len(common) > 1:
+                d = final[[reps.index(i) for i in common]] - base[[base_reps.index(i) for i in common]]
+                row["diff"], row["diff_se"] = _mean_se(d)
+        result.append(row)
+    return result
