@@ -71,7 +71,7 @@ LEARNER_SCHEMA = {
     "bandwidth_reading": (_choice("variance", "std"), "variance"),
     "gamma": (_num(float, 0.0, 1.0, lo_open=True), 0.7),
     "kl_bound": (POS, 0.1),
-    "improvement": (_choice("acreps", "epsilon_greedy"), "acreps"),
+    "improvement": (_choice("acreps", "epsilon_greedy", "greedy"), "acreps"),
     "epsilon_greedy": (_num(float, 0.0, 1.0), 0.1),
     "regularisation": (_choice("fixed", "search"), "fixed"),
     "lambda_fixed": (NONNEG, 1e-6),

@@ -3,18 +3,25 @@
 :class:`PolicyIteration` is stateful so a learner that receives samples in batches can drive it::
 
     pi = PolicyIteration(config)               # config: dict validated by learner_config()
+    pi = PolicyIteration(config, improvement=Greedy())   # or any improvement step object
     pi.add_samples(s, a, r, s_next, a_next, terminal)   # any number of times
     report, policy = pi.iterate()              # one LSTD + improvement step
     pi.converged                               # tr(Sigma) < sigma_trace_tol or iteration cap
     d = pi.state_dict(); pi2 = PolicyIteration.from_state_dict(d)   # exact resume
+
+The improvement step is an object (dexrl_ros.learning.improvement: ACREPS, EpsilonGreedy, Greedy),
+built from ``cfg["improvement"]`` unless one is passed in; an object passed in wins over the
+config's improvement keys (improvement, kl_bound, ridge, min_variance, epsilon_greedy,
+greedy_grid_points), and checkpoints store it.
 
 Data use: LSTD uses *all* samples so far through the incremental sums A_hat, b_hat (eq 3.2;
 memory O(D^2)). The eq 2.16 lambda search holds out a random ``test_fraction`` of the samples: of
 all batches (``lambda_heldout: all``), or of the newest batch only (``newest``: after each
 iteration the held-out sums join the training sums). Held out on all batches, the search chose
 lambda of 25..560 for several iterations in a row in some chapter-4 runs, and learning stalled;
-held out on the newest batch, 16 of 16 in-process seeds converged (docs/results.md). AC-REPS uses the samples added since the last iterate() -- the batch drawn from
-the current policy, i.e. the sampling distribution q of eq 2.19 -- bounded to the most recent
+held out on the newest batch, 16 of 16 in-process seeds converged (docs/results.md). The
+improvement step uses the samples added since the last iterate() -- the batch drawn from the
+current policy, i.e. the sampling distribution q of eq 2.19 -- bounded to the most recent
 ``reps_max_samples`` rows. Reusing older batches would make q a mixture of old policies and keep
 the weighted covariance (eq 2.21) from shrinking, so tr(Sigma) could not serve as the termination
 criterion of Fig 3.1. ``reps_data: window`` instead keeps the most recent ``reps_max_samples``
@@ -28,19 +35,18 @@ import time
 
 import numpy as np
 
-from .acreps import acreps_weights, weighted_covariance, weighted_mean_fit
 from .config import learner_config
 from .features import ProductFeatures, RBFFeatures, features_from_dict
-from .lstd import LSTDAccumulator, check_finite
-from .policy import GaussianPolicy, GreedyPolicy, policy_from_dict
-
-_SAMPLE_KEYS = ("s", "a", "r", "s_next", "a_next", "terminal")
+from .improvement import Improvement, improvement_from_config, improvement_from_dict
+from .lstd import LSTDAccumulator
+from .policy import GaussianPolicy, policy_from_dict
+from .samples import SAMPLE_KEYS, RecentSamples, check_transitions
 
 
 class PolicyIteration:
     """Stateful policy iteration of Fig 3.1 (see the module docstring)."""
 
-    def __init__(self, config, state_features=None, action_features=None):
+    def __init__(self, config, state_features=None, action_features=None, improvement=None):
         cfg = learner_config(config)
         self.config = cfg
         self.state_features = state_features or RBFFeatures.grid(
@@ -55,6 +61,9 @@ class PolicyIteration:
         search = cfg["regularisation"] == "search"
         self.accumulator = LSTDAccumulator(self.q_features.n_features, cfg["gamma"],
                                            cfg["test_fraction"] if search else 0.0, cfg["chunk_size"])
+        if improvement is not None and not isinstance(improvement, Improvement):
+            raise ValueError(f"improvement: expected an Improvement object, got {type(improvement).__name__}")
+        self.improvement = improvement if improvement is not None else improvement_from_config(cfg)
         self.rng = np.random.default_rng(cfg["seed"])
         self.policy = GaussianPolicy.initial(self.state_features, cfg["action_lower"], cfg["action_upper"],
                                              cfg["initial_std"], policy_id="it0")
@@ -62,7 +71,7 @@ class PolicyIteration:
         self.iteration = 0
         self.converged = False
         self.history = []
-        self._batch = {k: None for k in _SAMPLE_KEYS}
+        self._batch = RecentSamples(cfg["reps_max_samples"], self.state_features.dim, self.action_features.dim)
         self._reward_sum = 0.0
         self._reward_count = 0
 
@@ -79,62 +88,28 @@ class PolicyIteration:
 
     @property
     def n_reps_samples(self):
-        """Samples kept for the next AC-REPS step (bounded by reps_max_samples)."""
-        return 0 if self._batch["r"] is None else int(self._batch["r"].size)
-
-    def _check_samples(self, s, a, r, s_next, a_next, terminal):
-        ds, da = self.state_features.dim, self.action_features.dim
-        r = check_finite("r", r).ravel()
-        n = r.size
-        if n == 0:
-            raise ValueError("r: empty batch (N = 0)")
-        out = {"r": r}
-        for name, x, dim in (("s", s, ds), ("a", a, da), ("s_next", s_next, ds), ("a_next", a_next, da)):
-            x = check_finite(name, x)
-            if x.ndim == 1 and dim == 1:
-                x = x[:, None]
-            if x.shape != (n, dim):
-                raise ValueError(f"{name}: expected shape ({n}, {dim}), got {x.shape}")
-            out[name] = x
-        if terminal is None:
-            terminal = np.zeros(n, dtype=bool)
-        terminal = np.asarray(terminal).ravel()
-        if terminal.size != n:
-            raise ValueError(f"terminal: {terminal.size} flags for {n} samples")
-        out["terminal"] = terminal.astype(bool)
-        return out
+        """Samples kept for the next improvement step (bounded by reps_max_samples)."""
+        return len(self._batch)
 
     def add_samples(self, s, a, r, s_next, a_next, terminal=None):
-        """Accumulate a batch (eq 3.2) and keep it for the next AC-REPS step.
+        """Accumulate a batch (eq 3.2) and keep it for the next improvement step.
 
         s, s_next (N, Ds); a, a_next (N, da); r (N,); terminal (N,) bool (phi' = 0 where True).
-        Features are evaluated chunk-wise, so memory does not grow with N beyond the inputs.
+        The learner's seeded RNG splits the rows train/test for the lambda search; features are
+        evaluated chunk-wise, so memory does not grow with N beyond the inputs.
         """
-        b = self._check_samples(s, a, r, s_next, a_next, terminal)
+        b = check_transitions(s, a, r, s_next, a_next, terminal, self.state_features.dim, self.action_features.dim)
         n = b["r"].size
         frac = self.accumulator.test_fraction
         is_test = self.rng.random(n) < frac if frac > 0 else np.zeros(n, dtype=bool)
-        cs = self.config["chunk_size"]
-        # train rows first, then test rows, so every chunk is all-train or all-test (no masked copies)
-        order = np.argsort(is_test, kind="stable")
-        n_train = int(n - is_test.sum())
-        for lo, hi in ((0, n_train), (n_train, n)):
-            for i in range(lo, hi, cs):
-                idx = order[i:min(i + cs, hi)]
-                phi = self.q_features(b["s"][idx], b["a"][idx])
-                phi_next = self.q_features(b["s_next"][idx], b["a_next"][idx])
-                self.accumulator.add(phi, phi_next, b["r"][idx], b["terminal"][idx], is_test[idx],
-                                     check=False, overwrite=True)
-        cap = self.config["reps_max_samples"]
-        for k in _SAMPLE_KEYS:
-            x = b[k] if self._batch[k] is None else np.concatenate([self._batch[k], b[k]])
-            self._batch[k] = x[-cap:]
+        self.accumulator.add_transitions(self.q_features, b, is_test, self.config["chunk_size"])
+        self._batch.add(b)
         self._reward_sum += float(b["r"].sum())
         self._reward_count += n
 
     # -- one iteration ----------------------------------------------------------------------------
     def iterate(self):
-        """LSTD on all data so far, then AC-REPS (or epsilon-greedy) on the latest batch.
+        """LSTD on all data so far, then the improvement step on the latest batch.
 
         Returns (report dict, new policy). Report keys: iteration, n_samples, n_batch,
         average_reward (of the samples added since the last iterate), lam, kl, eta, trace_sigma,
@@ -152,23 +127,9 @@ class PolicyIteration:
         self.theta_q = theta
         it = self.iteration + 1
         b = self._batch
-        kl = eta = float("nan")
-        if cfg["improvement"] == "acreps":
-            q = np.concatenate([self.q_features.q_values(b["s"][i:i + cfg["chunk_size"]],
-                                                         b["a"][i:i + cfg["chunk_size"]], theta)
-                                for i in range(0, b["r"].size, cfg["chunk_size"])])
-            phi_s = self.state_features(b["s"])
-            res = acreps_weights(q, phi_s, cfg["kl_bound"])
-            theta_mu = weighted_mean_fit(phi_s, b["a"], res.weights, cfg["ridge"])
-            sigma = weighted_covariance(phi_s, b["a"], res.weights, theta_mu)
-            sigma = sigma + cfg["min_variance"] * np.eye(sigma.shape[0])
-            policy = GaussianPolicy(self.state_features, theta_mu, sigma, cfg["action_lower"],
-                                    cfg["action_upper"], it, policy_id=f"it{it}")
-            kl, eta = res.kl, res.eta
-        else:
-            policy = GreedyPolicy(self.q_features, theta, cfg["action_lower"], cfg["action_upper"],
-                                  cfg["epsilon_greedy"], cfg["greedy_grid_points"], iteration=it,
-                                  policy_id=f"it{it}")
+        policy, kl, eta = self.improvement.improve(self.q_features, theta, b["s"], b["a"],
+                                                   (cfg["action_lower"], cfg["action_upper"]), it,
+                                                   cfg["chunk_size"])
         trace = policy.trace_sigma()
         self.iteration = it
         self.policy = policy
@@ -188,7 +149,7 @@ class PolicyIteration:
         }
         self.history.append(report)
         if cfg["reps_data"] == "latest":
-            self._batch = {k: None for k in _SAMPLE_KEYS}
+            self._batch.clear()
         self._reward_sum, self._reward_count = 0.0, 0
         return report, policy
 
@@ -196,20 +157,21 @@ class PolicyIteration:
     def state_dict(self):
         """Everything needed to resume exactly: numpy arrays, scalars and JSON strings.
 
-        Keys: config_json, state_features_json, action_features_json, policy_json, history_json,
-        rng_state_json (str); A_train, b_train, A_test, b_test, theta_q (arrays; theta_q empty
-        before the first iteration); n_train, n_test, iteration (int); converged (bool);
+        Keys: config_json, state_features_json, action_features_json, improvement_json,
+        policy_json, history_json, rng_state_json (str); A_train, b_train, A_test, b_test,
+        theta_q (arrays; theta_q empty before the first iteration); n_train, n_test, iteration (int); converged (bool);
         reward_sum (float), reward_count (int); batch_s, batch_a, batch_r, batch_s_next,
         batch_a_next, batch_terminal (arrays, empty when no batch is pending).
-        Suitable for ``np.savez`` (see :meth:`save`).
+        Suitable for ``np.savez`` (see :meth:`save`). Checkpoints written before the improvement
+        step was an object have no improvement_json; :meth:`from_state_dict` then builds it from
+        the config, as that code did.
         """
         acc = self.accumulator
-        ds, da = self.state_features.dim, self.action_features.dim
-        empty = {"s": (0, ds), "a": (0, da), "r": (0,), "s_next": (0, ds), "a_next": (0, da), "terminal": (0,)}
         d = {
             "config_json": json.dumps(self.config),
             "state_features_json": json.dumps(self.state_features.to_dict()),
             "action_features_json": json.dumps(self.action_features.to_dict()),
+            "improvement_json": json.dumps(self.improvement.to_dict()),
             "policy_json": json.dumps(self.policy.to_dict()),
             "history_json": json.dumps(self.history),
             "rng_state_json": json.dumps(self.rng.bit_generator.state),
@@ -220,9 +182,7 @@ class PolicyIteration:
             "iteration": self.iteration, "converged": self.converged,
             "reward_sum": self._reward_sum, "reward_count": self._reward_count,
         }
-        for k in _SAMPLE_KEYS:
-            x = self._batch[k]
-            d["batch_" + k] = np.zeros(empty[k], dtype=bool if k == "terminal" else float) if x is None else x.copy()
+        d.update(self._batch.state_dict("batch_"))
         return d
 
     @classmethod
@@ -232,8 +192,9 @@ class PolicyIteration:
             return str(v.item() if isinstance(v, np.ndarray) else v)
 
         cfg = json.loads(s("config_json"))
+        improvement = improvement_from_dict(json.loads(s("improvement_json"))) if "improvement_json" in d else None
         pi = cls(cfg, features_from_dict(json.loads(s("state_features_json"))),
-                 features_from_dict(json.loads(s("action_features_json"))))
+                 features_from_dict(json.loads(s("action_features_json"))), improvement)
         acc = pi.accumulator
         for key in ("A_train", "b_train", "A_test", "b_test"):
             arr = np.array(d[key], dtype=float)
@@ -249,9 +210,7 @@ class PolicyIteration:
         pi.rng.bit_generator.state = json.loads(s("rng_state_json"))
         pi.policy = policy_from_dict(json.loads(s("policy_json")))
         pi._reward_sum, pi._reward_count = float(d["reward_sum"]), int(d["reward_count"])
-        for k in _SAMPLE_KEYS:
-            x = np.array(d["batch_" + k])
-            pi._batch[k] = x if x.shape[0] else None
+        pi._batch.load_state_dict(d, "batch_")
         return pi
 
     def save(self, path):
@@ -265,7 +224,7 @@ class PolicyIteration:
 
 
 def run_policy_iteration(env_sampler, config, evaluate=None, state_features=None, action_features=None,
-                         callback=None):
+                         callback=None, improvement=None):
     """Plain loop of Fig 3.1 for offline/toy experiments.
 
     ``env_sampler(policy) -> dict(s, a, r, s_next, a_next, terminal)`` collects one batch with the
@@ -285,7 +244,7 @@ def run_policy_iteration(env_sampler, config, evaluate=None, state_features=None
                         **_eval(pi.policy)})
     while not pi.converged:
         batch = env_sampler(pi.policy)
-        pi.add_samples(**{k: batch[k] for k in _SAMPLE_KEYS if k in batch})
+        pi.add_samples(**{k: batch[k] for k in SAMPLE_KEYS if k in batch})
         report, policy = pi.iterate()
         if evaluate is not None:
             report.update(_eval(policy))

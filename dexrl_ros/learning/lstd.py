@@ -202,6 +202,27 @@ class LSTDAccumulator:
                 self.b_test += b
                 self.n_test += int(mask.sum())
 
+    def add_transitions(self, q_features, batch, is_test, chunk_size=None):
+        """Accumulate checked transitions (eq 3.2): phi = q_features(s, a), phi' = q_features(s', a').
+
+        ``batch``: dict s, a, r, s_next, a_next, terminal (see dexrl_ros.learning.samples);
+        ``is_test`` (N,) bool. Features are evaluated ``chunk_size`` rows at a time (default: the
+        accumulator's), training rows first, then held-out rows, so that every chunk is all-train
+        or all-test and no masked copy is made.
+        """
+        cs = self.chunk_size if chunk_size is None else int(chunk_size)
+        is_test = np.asarray(is_test, dtype=bool).ravel()
+        n = is_test.size
+        order = np.argsort(is_test, kind="stable")
+        n_train = int(n - is_test.sum())
+        for lo, hi in ((0, n_train), (n_train, n)):
+            for i in range(lo, hi, cs):
+                idx = order[i:min(i + cs, hi)]
+                phi = q_features(batch["s"][idx], batch["a"][idx])
+                phi_next = q_features(batch["s_next"][idx], batch["a_next"][idx])
+                self.add(phi, phi_next, batch["r"][idx], batch["terminal"][idx], is_test[idx],
+                         check=False, overwrite=True)
+
     def fold_test_into_train(self):
         """Move the held-out sums into the training sums (A and b are unchanged), so that the next
         lambda search is held out on the samples added after this call only."""
@@ -235,15 +256,19 @@ class LSTDAccumulator:
         return {"A_train": self.A_train.copy(), "b_train": self.b_train.copy(),
                 "A_test": self.A_test.copy(), "b_test": self.b_test.copy(),
                 "n_train": self.n_train, "n_test": self.n_test, "gamma": self.gamma,
-                "test_fraction": self.test_fraction, "n_features": self.n_features}
+                "test_fraction": self.test_fraction, "n_features": self.n_features, "chunk_size": self.chunk_size}
 
     @classmethod
     def from_state_dict(cls, d):
-        acc = cls(int(d["n_features"]), float(d["gamma"]), float(d["test_fraction"]))
-        acc.A_train = np.array(d["A_train"], dtype=float)
-        acc.b_train = np.array(d["b_train"], dtype=float)
-        acc.A_test = np.array(d["A_test"], dtype=float)
-        acc.b_test = np.array(d["b_test"], dtype=float)
+        """Rebuild from :meth:`state_dict` (also after ``np.savez``: 0-d arrays are fine). A dict
+        without chunk_size (written before it was stored) gets the default 4096. Raises
+        ValueError naming a sum of the wrong shape."""
+        acc = cls(int(d["n_features"]), float(d["gamma"]), float(d["test_fraction"]), int(d.get("chunk_size", 4096)))
+        for key in ("A_train", "b_train", "A_test", "b_test"):
+            arr = np.array(d[key], dtype=float)
+            if arr.shape != getattr(acc, key).shape:
+                raise ValueError(f"{key}: shape {arr.shape} does not match n_features = {acc.n_features}")
+            setattr(acc, key, arr)
         acc.n_train = int(d["n_train"])
         acc.n_test = int(d["n_test"])
         return acc

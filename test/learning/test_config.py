@@ -23,7 +23,7 @@ def test_default_config_loads_with_thesis_values():
     (("toy_policy_iteration", "learner", "gamma"), 1.5, "learner.gamma"),
     (("toy_policy_iteration", "learner", "kl_bound"), 0.0, "kl_bound"),
     (("toy_policy_iteration", "learner", "state_grid"), [3, "x"], r"state_grid\[1\]"),
-    (("toy_policy_iteration", "learner", "improvement"), "greedy", "improvement"),
+    (("toy_policy_iteration", "learner", "improvement"), "softmax", "improvement"),
     (("toy_policy_iteration", "samples_per_iteration"), 2.5, "samples_per_iteration"),
     (("toy_lstd_data_size", "noise_variances"), [-1.0], "noise_variances"),
     (("stabilisation", "learner", "lambda_log10_bounds"), [4.0, -6.0], "lambda_log10_bounds"),

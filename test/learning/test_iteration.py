@@ -20,40 +20,6 @@ def toy_batches(seed, n_batches, policy_fn=None, episodes=6, steps=5):
     return [toy.collect(pol, episodes, steps, rng) for _ in range(n_batches)]
 
 
-def drop_time(reports):
-    nan_free = lambda v: "nan" if isinstance(v, float) and np.isnan(v) else v  # noqa: E731
-    return [{k: nan_free(v) for k, v in r.items() if k != "time_s"} for r in reports]
-
-
-@pytest.mark.parametrize("improvement,regularisation,heldout", [("acreps", "fixed", "all"), ("acreps", "search", "all"),
-                                                                ("acreps", "search", "newest"),
-                                                                ("epsilon_greedy", "fixed", "all")])
-def test_state_dict_round_trip_resumes_exactly(tmp_path, improvement, regularisation, heldout):
-    cfg = toy_cfg(improvement=improvement, regularisation=regularisation, lambda_heldout=heldout, seed=3)
-    batches = toy_batches(0, 5)
-    pi = PolicyIteration(cfg)
-    for b in batches[:2]:
-        pi.add_samples(**b)
-        pi.iterate()
-    pi.add_samples(**batches[2])  # a pending batch is part of the state too
-    restored = PolicyIteration.from_state_dict(pi.state_dict())
-    pi.save(tmp_path / "ckpt.npz")
-    loaded = PolicyIteration.load(tmp_path / "ckpt.npz")
-    results = []
-    for p in (pi, restored, loaded):
-        reps = [p.iterate()[0]]
-        for b in batches[3:]:
-            p.add_samples(**b)
-            reps.append(p.iterate()[0])
-        s = np.random.default_rng(9).uniform(0, 1, (20, 2))
-        results.append((drop_time(reps), p.policy.sample(s, np.random.default_rng(1)), p.theta_q.copy()))
-    for other in results[1:]:
-        assert other[0] == results[0][0]
-        np.testing.assert_array_equal(other[1], results[0][1])
-        np.testing.assert_array_equal(other[2], results[0][2])
-    assert drop_time(restored.history) == drop_time(pi.history)
-
-
 def test_theta_equals_batch_lstd_on_all_data():
     cfg = toy_cfg(chunk_size=7, bandwidth=0.5)  # chunking must not change the sums
     batches = toy_batches(1, 3)

@@ -75,9 +75,10 @@ def _record_report(out, prefix, report):
     out[prefix + "report"] = np.array([float(report[k]) for k in REPORT_KEYS])
 
 
-def toy_run(name, seed):
+def toy_run(name, seed, improvement_override=None, improvement_object=None):
     """One closed-loop run on the toy system: the data depends on every earlier policy."""
-    cfg = toy_learner(**TOY_SCENARIOS[name], seed=seed, max_iterations=TOY_ITERATIONS)
+    cfg = toy_learner(**dict(TOY_SCENARIOS[name], **(improvement_override or {})), seed=seed,
+                      max_iterations=TOY_ITERATIONS)
     toy = ToySystem()
     rng = np.random.default_rng(100 + seed)
     probe = np.random.default_rng(7).uniform(0.0, 1.0, (25, 2))
@@ -91,7 +92,10 @@ def toy_run(name, seed):
         a = policy.sample(probe, np.random.default_rng(3))
         return {"probe_sample": a, "probe_mean": policy.mean(probe)}
 
-    pi, reports = run_policy_iteration(sampler, cfg, evaluate=evaluate)
+    if improvement_object is None:  # the earlier code had no improvement argument
+        pi, reports = run_policy_iteration(sampler, cfg, evaluate=evaluate)
+    else:
+        pi, reports = run_policy_iteration(sampler, cfg, evaluate=evaluate, improvement=improvement_object)
     for rep in reports:
         p = f"toy/{name}/{seed}/it{rep['iteration']}/"
         out[p + "probe_sample"] = rep["probe_sample"]
@@ -258,6 +262,16 @@ def _assert_same(got, ref, prefix):
 @pytest.mark.parametrize("name", sorted(TOY_SCENARIOS))
 def test_toy_runs_are_bit_identical_to_the_reference(current, reference, name):
     _assert_same(current, reference, f"toy/{name}/")
+
+
+def test_greedy_by_name_and_by_object_equal_epsilon_greedy_with_epsilon_0(current, reference):
+    """``improvement: greedy`` (new) and an object passed in give the recorded epsilon = 0 runs."""
+    from dexrl_ros.learning.improvement import Greedy
+
+    got = toy_run("greedy", 0, improvement_override={"improvement": "greedy", "epsilon_greedy": 0.5})
+    _assert_same(got, reference, "toy/greedy/0/")
+    got = toy_run("greedy", 0, improvement_object=Greedy())
+    _assert_same(got, reference, "toy/greedy/0/")
 
 
 def test_stabilisation_learner_is_bit_identical_to_the_reference(current, reference):
