@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from ..learning.features import ProductFeatures, RBFFeatures
-from ..learning.lstd import lstd_solve, lstd_statistics, search_lambda
+from ..learning.lstd import lstd_solve, lstd_statistics, mse, search_lambda, td_target
 from ..learning.policy import GreedyPolicy
 from ..learning.toy import ToySystem
 from . import write_csv
@@ -35,10 +35,10 @@ def _collect(toy, n, steps, rng):
 
 
 def _validation_mstde(qf, val, theta, gamma):
+    """MSTDE (eq 2.11) on the validation set, from Q values (Phi of 10^5 rows is never formed)."""
     q = qf.q_values(val["s"], val["a"], theta)
     q_next = qf.q_values(val["s_next"], val["a_next"], theta)
-    d = q - (val["r"] + gamma * q_next)
-    return float(np.mean(d * d))
+    return mse(q, td_target(q_next, val["r"], gamma))
 
 
 def run_repetition(cfg, rep_seed, noise_variance, bandwidth=None, reading=None):

@@ -1,4 +1,4 @@
-"""Least-squares temporal-difference learning of Q (thesis §2.4, eq 2.11-2.16, 3.2).
+"""Least-squares temporal-difference learning of Q (thesis §2.4, eq 2.3, 2.7-2.16, 3.2).
 
 A_hat and b_hat are *sums* over samples (eq 2.13), so a fixed ridge lambda weakens as data grows.
 Terminal samples (e-stop, workspace exit) do not bootstrap: their phi' is zero.
@@ -41,6 +41,9 @@ def _check_batch(phi, phi_next, rewards, terminal):
 def lstd_statistics(phi, phi_next, rewards, gamma, terminal=None):
     """A_hat = Phi^T (Phi - gamma Phi'), b_hat = Phi^T R (eq 2.13). phi' = 0 where terminal.
 
+    theta = A_hat^-1 b_hat is the fixed point theta = u*(theta) of the least-squares solution
+    u* = (Phi^T Phi)^-1 Phi^T (R + gamma Phi' theta) of eq 2.12 (minimising the MSTDE, eq 2.11).
+
     Returns (A_hat (D, D), b_hat (D,)).
     """
     if not (0.0 <= gamma <= 1.0):
@@ -51,7 +54,10 @@ def lstd_statistics(phi, phi_next, rewards, gamma, terminal=None):
 
 
 def lstd_solve(A, b, lam=0.0):
-    """Regularised LSTD fixed point theta = (A_hat + lambda I)^-1 b_hat (eq 2.15; lam = 0: eq 2.13)."""
+    """Regularised LSTD fixed point theta = (A_hat + lambda I)^-1 b_hat (eq 2.15; lam = 0: eq 2.13).
+
+    The minimiser of the l2-penalised TD error of eq 2.14 (eq 2.15 as intended; its middle term is
+    a misprint)."""
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
@@ -112,14 +118,34 @@ def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_
     return float(10.0**best_x), float(best_e)
 
 
+def mse(y, y_hat):
+    """Mean squared error 1/N ||y - y_hat||^2 (eq 2.3)."""
+    d = np.asarray(y, dtype=float) - np.asarray(y_hat, dtype=float)
+    return float(np.mean(d * d))
+
+
+def td_target(q_next, rewards, gamma, terminal=None):
+    """y_hat = R + gamma Q(s', a') (the bracket of eq 2.8, y_hat of eq 2.11); Q(s', a') = 0 on
+    terminal samples (the right-hand side of the Bellman equation 2.7 on the samples)."""
+    q_next = np.asarray(q_next, dtype=float)
+    nxt = q_next if terminal is None else np.where(np.asarray(terminal, dtype=bool), 0.0, q_next)
+    return np.asarray(rewards, dtype=float) + gamma * nxt
+
+
+def td_errors(q, q_next, rewards, gamma, terminal=None):
+    """TD errors delta_i = Q(s_i, a_i) - [r_i + gamma Q(s'_i, a'_i)] (eq 2.8), from Q values."""
+    return np.asarray(q, dtype=float) - td_target(q_next, rewards, gamma, terminal)
+
+
 def mstde(phi, phi_next, rewards, theta, gamma, terminal=None, u=None):
-    """Mean squared TD error (eq 2.11): 1/N ||Phi u - (R + gamma Phi' theta)||^2, u = theta by default."""
+    """Mean squared TD error (eq 2.11): 1/N ||Phi u - (R + gamma Phi' theta)||^2, u = theta by default.
+
+    The MSE (eq 2.3) of Phi u against the TD target; Q = Phi theta is the linear model of eq 2.9.
+    """
     phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
     theta = np.asarray(theta, dtype=float)
     u = theta if u is None else np.asarray(u, dtype=float)
-    nxt = np.where(terminal, 0.0, phi_next @ theta)
-    d = phi @ u - (rewards + gamma * nxt)
-    return float(d @ d / d.size)
+    return mse(phi @ u, td_target(phi_next @ theta, rewards, gamma, terminal))
 
 
 class LSTDAccumulator:

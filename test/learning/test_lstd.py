@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from dexrl_ros.learning.lstd import (LSTDAccumulator, heldout_error, lstd_solve, lstd_statistics, mstde,
-                                     search_lambda)
+from dexrl_ros.learning.lstd import (LSTDAccumulator, heldout_error, lstd_solve, lstd_statistics, mse, mstde,
+                                     search_lambda, td_errors, td_target)
 
 
 def random_mdp(rng, n_s=4, n_a=2, p_den=4, pi_den=2):
@@ -108,6 +108,15 @@ def test_mstde_formula():
     d = phi @ th - (r + 0.7 * phi_next @ th)
     d[0] = phi[0] @ th - r[0]
     assert mstde(phi, phi_next, r, th, 0.7, term) == pytest.approx(np.mean(d**2), rel=1e-12)
+
+
+def test_td_errors_eq_2_8_and_mse_eq_2_3():
+    q, q_next, r = np.array([1.0, 2.0, 3.0]), np.array([10.0, 20.0, 30.0]), np.array([0.5, -1.0, 0.0])
+    term = np.array([False, True, False])
+    np.testing.assert_array_equal(td_target(q_next, r, 0.5, term), [5.5, -1.0, 15.0])
+    np.testing.assert_array_equal(td_errors(q, q_next, r, 0.5, term), [-4.5, 3.0, -12.0])
+    np.testing.assert_array_equal(td_errors(q, q_next, r, 0.5), [-4.5, -7.0, -12.0])
+    assert mse([1.0, 2.0], [0.0, 0.0]) == 2.5
 
 
 def test_bad_inputs_name_the_argument():
