@@ -96,8 +96,10 @@ def _compare(args):
     print(f"{args.method}: final reward = mean eval reward of the last {policy_iteration.FINAL_WINDOW} iterations "
           f"(mean +- s.e. over repetitions; difference to the first run paired by repetition)")
     for r in rows:
-        diff = "" if r["diff"] is None else f"   diff {r['diff']:+.4f} +- {r['diff_se']:.4f}"
-        print(f"{r['out']:<40} n = {r['repetitions']:<4} {r['mean']:.4f} +- {r['se']:.4f}{diff}")
+        diff = "" if r["diff"] is None else (f"   diff {r['diff']:+.4f} +- {r['diff_se']:.4f}, "
+                                             f"worse in {r['worse']} of {r['paired']}")
+        print(f"{r['out']:<40} n = {r['repetitions']:<4} {r['mean']:.4f} +- {r['se']:.4f} "
+              f"(median {r['median']:.4f}){diff}")
     return 0
 
 

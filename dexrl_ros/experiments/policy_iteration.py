@@ -195,8 +195,10 @@ def read_rows(out):
 def compare(outs, method="acreps"):
     """Final reward of several runs of one method, and the paired difference to the first run.
 
-    Returns one dict per run: out, repetitions, mean, se, diff, diff_se (diff = this run minus the
-    first, repetition by repetition, over the repetitions both have; None for the first run).
+    Returns one dict per run: out, repetitions, mean, se, median, diff, diff_se, worse (diff =
+    this run minus the first, repetition by repetition, over the repetitions both have; worse = in
+    how many of those this run ended lower; None for the first run). The final rewards are skewed
+    (a few runs converge early to a poor policy), hence the median and the count beside the mean.
     """
     base_reps, base = final_rewards(read_rows(outs[0]), method)
     result = []
@@ -205,11 +207,13 @@ def compare(outs, method="acreps"):
         if not reps:
             raise ValueError(f"{out}: no rows of method {method!r}")
         m, se = _mean_se(final)
-        row = {"out": out, "repetitions": len(reps), "mean": m, "se": se, "diff": None, "diff_se": None}
+        row = {"out": out, "repetitions": len(reps), "mean": m, "se": se, "median": float(np.median(final)),
+               "diff": None, "diff_se": None, "worse": None, "paired": 0}
         if k:
             common = sorted(set(reps) & set(base_reps))
             if len(common) > 1:
                 d = final[[reps.index(i) for i in common]] - base[[base_reps.index(i) for i in common]]
                 row["diff"], row["diff_se"] = _mean_se(d)
+                row["worse"], row["paired"] = int(np.sum(d < 0)), len(common)
         result.append(row)
     return result

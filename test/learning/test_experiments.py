@@ -87,7 +87,8 @@ def test_compare_pairs_runs_by_repetition(tmp_path, capsys):
     assert res[1]["se"] > 0.004  # the unpaired spread is much larger than the paired one
     args = parse(["experiment", "compare", str(tmp_path / "a"), str(tmp_path / "b")])
     assert args.func(args) == 0
-    assert "diff -0.0100 +- 0.0000" in capsys.readouterr().out
+    assert res[1]["worse"] == 4 and res[1]["paired"] == 4 and res[1]["median"] == pytest.approx(-0.045)
+    assert "diff -0.0100 +- 0.0000, worse in 4 of 4" in capsys.readouterr().out
     args = parse(["experiment", "compare", str(tmp_path / "a"), str(tmp_path / "missing")])
     assert args.func(args) == 2 and "missing" in capsys.readouterr().err
 
