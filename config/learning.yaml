@@ -39,6 +39,8 @@ toy_policy_iteration:
     kl_bound: 0.1                  # epsilon (REPS)
     regularisation: fixed          # "LSTD is used without regularisation"
     lambda_fixed: 1.0e-6
+    ridge: 1.0e-6                  # ridge of the eq 2.20 mean fit (our choice; the thesis has none). It
+                                   # sets most of the AC-REPS level of Fig 3.4 (docs/results.md)
     epsilon_greedy: 0.1            # exploration probability (our choice; the thesis does not say)
     max_iterations: 30             # (our choice)
     sigma_trace_tol: 1.0e-6        # (our choice)
@@ -64,6 +66,7 @@ stabilisation:
     bandwidth_reading: std         # eq 2.6 as sigma (see docs/learning.md); "variance" = as written
     gamma: 0.7
     kl_bound: 0.1
+    ridge: 1.0e-6                  # ridge of the eq 2.20 mean fit (our choice; the thesis has none)
     regularisation: search
     lambda_log10_bounds: [-6.0, 4.0]
     test_fraction: 0.5

@@ -88,6 +88,9 @@ def _policy_iteration(args):
 def _compare(args):
     from . import policy_iteration
 
+    if args.labels and len(args.labels) != len(args.outs):
+        print(f"compare: --labels: {len(args.labels)} labels for {len(args.outs)} folders", file=sys.stderr)
+        return 2
     try:
         rows = policy_iteration.compare(args.outs, args.method)
     except (OSError, ValueError, KeyError) as exc:
@@ -100,6 +103,9 @@ def _compare(args):
                                              f"worse in {r['worse']} of {r['paired']}")
         print(f"{r['out']:<40} n = {r['repetitions']:<4} {r['mean']:.4f} +- {r['se']:.4f} "
               f"(median {r['median']:.4f}){diff}")
+    if args.plot:
+        policy_iteration.plot_compare(rows, args.plot, args.method, args.labels)
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -125,5 +131,7 @@ def register(subparsers):
     c = sub.add_parser("compare", help="Fig 3.4 runs side by side: final reward and paired differences")
     c.add_argument("outs", nargs="+", help="output folders of `experiment policy-iteration` (first = baseline)")
     c.add_argument("--method", default="acreps", help="which method's rows to compare (default acreps)")
+    c.add_argument("--plot", default=None, help="also write a PNG of the final rewards")
+    c.add_argument("--labels", nargs="+", default=None, help="x-axis labels for --plot (default: folder names)")
     c.set_defaults(func=_compare)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

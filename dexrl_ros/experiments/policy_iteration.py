@@ -78,13 +78,16 @@ def series(rows, method, key):
     reps = sorted({int(r["repetition"]) for r in sel})
     its = list(range(max(int(r["iteration"]) for r in sel) + 1)) if sel else []
     values = np.full((len(reps), len(its)), np.nan)
+    present = np.zeros(values.shape, dtype=bool)  # a NaN value (e.g. epsilon-greedy's kl) is not a gap
     index = {rep: i for i, rep in enumerate(reps)}
     for r in sel:
-        values[index[int(r["repetition"])], int(r["iteration"])] = float(r[key])
+        i, j = index[int(r["repetition"])], int(r["iteration"])
+        values[i, j] = float(r[key])
+        present[i, j] = True
     for i in range(len(reps)):
-        for j in range(1, len(its)):
-            if np.isnan(values[i, j]) and not np.isnan(values[i, j - 1]):
-                values[i, j] = values[i, j - 1]
+        last = np.flatnonzero(present[i])
+        if last.size:
+            values[i, last[-1] + 1:] = values[i, last[-1]]
     return reps, its, values
 
 
@@ -217,3 +220,38 @@ def compare(outs, method="acreps"):
                 row["worse"], row["paired"] = int(np.sum(d < 0)), len(common)
         result.append(row)
     return result
+
+
+def plot_compare(result, path, method="acreps", labels=None, floor=-0.25):
+    """Final reward of each compared run (mean +- s.e., median, every repetition as a dot; dots
+    below ``floor`` are counted at the bottom of the axis)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = labels or [os.path.basename(os.path.normpath(r["out"])) for r in result]
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.9 * len(result) + 2.0), 3.8))
+    jitter = np.random.default_rng(0)
+    for i, r in enumerate(result):
+        _, final = final_rewards(read_rows(r["out"]), method)
+        below = int(np.sum(final < floor))
+        if below:
+            ax.annotate(f"{below} below", (i, floor), xytext=(0, 3), textcoords="offset points", ha="center",
+                        fontsize=7, color="0.3")
+        ax.plot(i + jitter.uniform(-0.18, 0.18, final.size), final, ".", ms=2.5, color="0.6", zorder=1)
+        ax.errorbar(i, r["mean"], yerr=r["se"], fmt="o", color="C0", capsize=4, zorder=3,
+                    label="mean +- s.e." if i == 0 else None)
+        ax.plot(i, r["median"], "D", color="C1", ms=5, zorder=3, label="median" if i == 0 else None)
+    ax.axhline(result[0]["mean"], color="C0", lw=0.6, ls="--")
+    ax.set_xticks(range(len(result)))
+    ax.set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel(f"final reward ({method}, last {FINAL_WINDOW} iterations)")
+    ax.set_ylim(floor, 0.0)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, loc="lower right")
+    n = result[0]["repetitions"]
+    ax.set_title(f"one setting changed at a time; {n} repetitions each, paired seeds", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

@@ -199,11 +199,16 @@ def acreps_weights(q, phi_s, epsilon, eta0=None, max_iter=100):
     return REPSResult(w, kl_to_sampling(w), eta * scale, v * scale, float(fval * scale + shift), ok, int(nit))
 
 
-def weighted_mean_fit(phi_s, actions, weights, ridge=1e-6):
+def weighted_mean_fit(phi_s, actions, weights, ridge):
     """theta_mu = (Phi^T W Phi + ridge I)^-1 Phi^T W Y (eq 2.20), W = diag(w) / sum(w).
 
-    phi_s (N, Ds), actions (N, da), weights (N,). Returns theta_mu (Ds, da).
+    phi_s (N, Ds), actions (N, da), weights (N,). Returns theta_mu (Ds, da). The thesis has no
+    ridge; it is the learner config's ``ridge`` (config/learning.yaml, default 1e-6). With wide
+    RBFs Phi^T W Phi is nearly singular, and the ridge decides much of the fitted mean: it is the
+    main cause of the Fig 3.4 AC-REPS level (docs/results.md, "What causes the AC-REPS level").
     """
+    if not (np.isscalar(ridge) and np.isfinite(ridge) and ridge >= 0):
+        raise ValueError(f"ridge: must be a finite number >= 0, got {ridge!r}")
     phi_s = check_finite("phi_s", phi_s)
     y = check_finite("actions", actions)
     y = y[:, None] if y.ndim == 1 else y

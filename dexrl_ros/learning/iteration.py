@@ -109,7 +109,8 @@ class PolicyIteration:
 
     # -- one iteration ----------------------------------------------------------------------------
     def iterate(self):
-        """LSTD on all data so far, then the improvement step on the latest batch.
+        """One pass of the loop of Fig 3.1: LSTD on all data so far (policy evaluation), then the
+        improvement step on the latest batch (policy improvement).
 
         Returns (report dict, new policy). Report keys: iteration, n_samples, n_batch,
         average_reward (of the samples added since the last iterate), lam, kl, eta, trace_sigma,

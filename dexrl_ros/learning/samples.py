@@ -1,4 +1,5 @@
-"""Transition batches for policy iteration: checked arrays, and the bounded batch AC-REPS sees.
+"""Transition batches for policy iteration (the data set of eq 2.10): checked arrays, and the
+bounded batch the improvement step sees.
 
 A batch is a dict of arrays with the keys :data:`SAMPLE_KEYS`: s, s_next (N, Ds); a, a_next (N, da);
 r (N,); terminal (N,) bool (phi' = 0 where True).
@@ -14,7 +15,8 @@ SAMPLE_KEYS = ("s", "a", "r", "s_next", "a_next", "terminal")
 
 
 def check_transitions(s, a, r, s_next, a_next, terminal, state_dim, action_dim):
-    """The batch as float arrays of the right shapes (1-D a, s allowed when the dimension is 1).
+    """A batch of the data set D = {(s_i, a_i, R_i, s'_i, a'_i)} of eq 2.10 (plus terminal flags),
+    as float arrays of the right shapes (1-D a, s allowed when the dimension is 1).
 
     Raises ValueError naming the argument: NaN/inf, a wrong shape, an empty batch, a wrong number
     of terminal flags. ``terminal=None`` means no terminal sample.

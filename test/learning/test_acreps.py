@@ -103,9 +103,11 @@ def test_bad_inputs_name_the_argument():
     with pytest.raises(ValueError, match="eta"):
         reps_dual(0.0, np.zeros(9), q, phi, 0.1)
     with pytest.raises(ValueError, match="weights"):
-        weighted_mean_fit(phi, a, -np.ones(q.size))
+        weighted_mean_fit(phi, a, -np.ones(q.size), 1e-6)
     with pytest.raises(ValueError, match="actions"):
-        weighted_mean_fit(phi, a[:-2], np.ones(q.size))
+        weighted_mean_fit(phi, a[:-2], np.ones(q.size), 1e-6)
+    with pytest.raises(ValueError, match="ridge"):
+        weighted_mean_fit(phi, a, np.ones(q.size), -1e-6)
 
 
 def test_dual_hessian_matches_finite_differences_of_the_gradient():

@@ -67,6 +67,12 @@ def test_summary_carries_an_early_converged_run_forward():
     c = summarise(rows)["acreps"]
     assert c["iterations"] == list(range(8)) and c["converged_early"] == 1
     assert c["eval_reward"][-1] == pytest.approx((-0.09 - 0.01) / 2)  # not -0.01 (run 1 alone)
+    assert c["trace_sigma"][-1] == pytest.approx((1 / 3 + 1 / 8) / 2)
+    rows = _rows({0: [-0.2, -0.1, -0.09], 1: [-0.2, -0.05, -0.03, -0.02]}, method="epsilon_greedy")
+    for r in rows:
+        r["trace_sigma"] = 0.04 if r["iteration"] == 0 else float("nan")  # no Sigma after iteration 0
+    eg = summarise(rows)["epsilon_greedy"]
+    assert eg["trace_sigma"][0] == pytest.approx(0.04) and np.isnan(eg["trace_sigma"][1:]).all()
     per_rep = c["final_reward"]["per_repetition"]
     assert per_rep[0] == pytest.approx(-0.09)
     assert per_rep[1] == pytest.approx(np.mean([-0.02, -0.02, -0.01, -0.01, -0.01][-FINAL_WINDOW:]))
@@ -89,6 +95,11 @@ def test_compare_pairs_runs_by_repetition(tmp_path, capsys):
     assert args.func(args) == 0
     assert res[1]["worse"] == 4 and res[1]["paired"] == 4 and res[1]["median"] == pytest.approx(-0.045)
     assert "diff -0.0100 +- 0.0000, worse in 4 of 4" in capsys.readouterr().out
+    args = parse(["experiment", "compare", str(tmp_path / "a"), str(tmp_path / "b"), "--plot", str(tmp_path / "c.png"),
+                  "--labels", "base", "worse"])
+    assert args.func(args) == 0 and (tmp_path / "c.png").stat().st_size > 1000
+    args = parse(["experiment", "compare", str(tmp_path / "a"), str(tmp_path / "b"), "--labels", "one"])
+    assert args.func(args) == 2 and "--labels" in capsys.readouterr().err
     args = parse(["experiment", "compare", str(tmp_path / "a"), str(tmp_path / "missing")])
     assert args.func(args) == 2 and "missing" in capsys.readouterr().err
 
