@@ -49,8 +49,21 @@ def lstd_statistics(phi, phi_next, rewards, gamma, terminal=None):
     if not (0.0 <= gamma <= 1.0):
         raise ValueError(f"gamma: must be in [0, 1], got {gamma!r}")
     phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
-    diff = phi - gamma * np.where(terminal[:, None], 0.0, phi_next)
+    diff = _phi_minus_gamma_phi_next(phi, phi_next, gamma, terminal)
     return phi.T @ diff, phi.T @ rewards
+
+
+def _phi_minus_gamma_phi_next(phi, phi_next, gamma, terminal, overwrite=False):
+    """Phi - gamma Phi' of eq 2.13 with Phi' = 0 on terminal rows. ``overwrite``: reuse phi_next's
+    memory (saves one N x D copy; the caller's phi_next is destroyed)."""
+    if overwrite and phi_next.dtype == np.float64 and phi_next.flags.writeable:
+        diff = phi_next
+        diff[terminal] = 0.0
+    else:
+        diff = np.where(terminal[:, None], 0.0, phi_next)
+    diff *= -gamma
+    diff += phi
+    return diff
 
 
 def lstd_solve(A, b, lam=0.0):
@@ -202,14 +215,7 @@ class LSTDAccumulator:
         is_test = np.asarray(is_test, dtype=bool).ravel()
         if is_test.shape[0] != phi.shape[0]:
             raise ValueError(f"is_test: {is_test.shape[0]} flags for {phi.shape[0]} samples")
-        # Phi - gamma Phi' with Phi' = 0 on terminal rows (eq 2.13)
-        if overwrite and phi_next.dtype == np.float64 and phi_next.flags.writeable:
-            diff = phi_next
-            diff[terminal] = 0.0
-        else:
-            diff = np.where(terminal[:, None], 0.0, phi_next)
-        diff *= -self.gamma
-        diff += phi
+        diff = _phi_minus_gamma_phi_next(phi, phi_next, self.gamma, terminal, overwrite)
         for mask, which in ((~is_test, "train"), (is_test, "test")):
             if not mask.any():
                 continue
