@@ -12,7 +12,7 @@ import pytest
 
 from dexrl_ros.learning.config import load_config
 from dexrl_ros.learning.features import ProductFeatures, RBFFeatures
-from dexrl_ros.learning.improvement import (ACREPS, IMPROVEMENTS, EpsilonGreedy, Greedy, improvement_from_dict)
+from dexrl_ros.learning.improvement import ACREPS, IMPROVEMENTS, EpsilonGreedy, Greedy, improvement_from_dict
 from dexrl_ros.learning.iteration import PolicyIteration
 from dexrl_ros.learning.lstd import LSTDAccumulator
 from dexrl_ros.learning.policy import GaussianPolicy, GreedyPolicy, policy_from_dict
@@ -146,7 +146,8 @@ def test_improvement_steps_round_trip_through_json(step):
     assert json.dumps(p1.to_dict()) == json.dumps(p2.to_dict())
     np.testing.assert_array_equal([kl1, eta1], [kl2, eta2])
     probe = np.random.default_rng(0).uniform(0, 1, (40, 2))
-    np.testing.assert_array_equal(p1.sample(probe, np.random.default_rng(1)), p2.sample(probe, np.random.default_rng(1)))
+    np.testing.assert_array_equal(p1.sample(probe, np.random.default_rng(1)),
+                                  p2.sample(probe, np.random.default_rng(1)))
     assert p1.policy_id == "it3" and p1.iteration == 3
 
 
