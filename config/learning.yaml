@@ -77,7 +77,7 @@ stabilisation:
     sigma_trace_tol: 1.0e-4        # "tr(Σ) ≈ 0": 0.5% of tr(Σ0) = 0.02 (our choice; reached after ≈10
                                    # iterations on the kinematic hand, in-process measurement)
     reps_max_samples: 20000
-  steps_per_episode: 100          # the thesis's table; not read by the graph: the executor's episode
+  steps_per_episode: 100           # the thesis's table; not read by the graph: the executor's episode
                                    # length is sim.yaml's task.episode_steps
   samples_per_iteration: 2000      # |D_train| = 2000
   # The reward of this task (eq 4.2: W_s = diag(1, 1), W_a = diag(100, 100)) is computed by the
