@@ -20,6 +20,16 @@ Rules (docs/graph.md, "Fail-closed rules"):
 - a foreign publisher on ``safety/status`` or ``command`` (see :mod:`dexrl_ros.integrity`), and
   the driver's own hard limits (true simulated pressure, widened workspace; :func:`hard_limit`),
   refuse every command while they hold; the hard limit latches until the next episode reset;
+- one status stream: every status names its monitor's incarnation (a random number drawn at the
+  monitor's start) and counts up within it. A status of another incarnation than the one before
+  it, or one whose counter does not count up, means a second live publisher on ``safety/status``
+  (another graph's monitor in this domain, a copy started by hand) or a restart: no command for
+  :data:`STREAM_HOLD_S` after the last such switch, nor after the very first status (whichever
+  monitor spoke first must have been alone that long). Two live monitors keep switching (each
+  publishes at least at 1 Hz), so neither can ever unlock the hand while the other is stopped;
+  a restarted monitor or driver costs one hold (a restarted monitor starts stopped anyway). This does not wait for the
+  publisher check's duplicate grace (:mod:`dexrl_ros.integrity`), which exists for the dead
+  endpoint a killed monitor leaves behind and cannot tell a dead endpoint from a live one;
 - a stop is refused only against a status at least as new as the command (a stop that was just
   reset must not be mistaken for a live one), for at most ``monitor_timeout``.
 """
@@ -34,6 +44,10 @@ import numpy as np
 from dexrl_ros import reasons
 
 MODE_RELATIVE = 0
+#: no command for this long after the status stream switched monitor incarnation [s]: more than
+#: twice the slowest heartbeat a monitor may have (heartbeat_rate >= 1 Hz), so that two live
+#: monitors, alternating, keep the hold on
+STREAM_HOLD_S = 2.0
 
 
 @dataclass
@@ -46,6 +60,8 @@ class Status:
     reason_text: str
     stamp_s: float  # header stamp, the monitor's wall clock [s]
     received: float  # monotonic receive time [s]
+    seq: int  # the monitor's status counter (counts up within one incarnation)
+    incarnation: int  # the monitor's random start-up number (0: not set -- an old or foreign publisher)
 
 
 @dataclass
@@ -125,6 +141,9 @@ class CommandGate:
         self.pending: Command | None = None  # lockstep: the command for frame seq; realtime: newest
         self.own_stop: Block | None = None  # latched until the next episode reset
         self.foreign: dict = {}  # topic -> Block while a foreign publisher is there
+        self.stream_hold = STREAM_HOLD_S
+        self.stream_switch: Block | None = None  # the newest switch of the status stream ...
+        self.stream_switch_at = -math.inf  # ... and when it was seen (monotonic)
 
     # -- inputs -----------------------------------------------------------------------------------
     def new_frame(self, seq: int):
@@ -133,7 +152,23 @@ class CommandGate:
             self.pending = None
 
     def on_status(self, st: Status):
-        self.status = st
+        prev, self.status = self.status, st
+        if prev is None:  # the first status: trusted once it has been the only stream for the hold
+            self.stream_switch = Block(reasons.MONITOR_LOST, f"first safety status (monitor incarnation "
+                                                             f"{st.incarnation:#x}): no command for {self.stream_hold:g} s")
+            self.stream_switch_at = st.received
+            return
+        if st.incarnation != prev.incarnation:
+            why = (f"safety status from monitor incarnation {st.incarnation:#x} after {prev.incarnation:#x}: "
+                   f"a second live publisher on safety/status (another graph's monitor in this domain?) or a "
+                   f"restarted monitor")
+        elif st.seq <= prev.seq:
+            why = (f"safety status counter {st.seq} after {prev.seq} within one monitor incarnation: a second "
+                   f"status stream (or a replay) on safety/status")
+        else:
+            return
+        self.stream_switch = Block(reasons.FOREIGN_PUBLISHER, f"{why}; no command for {self.stream_hold:g} s")
+        self.stream_switch_at = st.received
 
     def on_command(self, cmd: Command) -> bool:
         """Take a command; False when it is ignored (lockstep: computed from another frame)."""
@@ -166,6 +201,8 @@ class CommandGate:
             return self.foreign[topic]
         if not self.require_monitor:
             return None
+        if self.stream_switch is not None and now_mono - self.stream_switch_at < self.stream_hold:
+            return self.stream_switch
         st = self.status
         if st is None:
             return Block(reasons.MONITOR_LOST, "no safety status yet")

@@ -18,7 +18,9 @@ Timing modes
 Safety (defence in depth; the rules are :mod:`dexrl_ros.lockstep`, docs/graph.md "Fail-closed rules")
     While the monitor reports a stop, or its status is not fresh (by receive time and by its
     wall-clock stamp: a zero or future stamp is never fresh), or claims a frame newer than the
-    driver's, or a foreign publisher is on ``safety/status`` or ``command``, or the driver's own
+    driver's, or a foreign publisher is on ``safety/status`` or ``command``, or the status stream
+    switched monitor incarnation less than 2 s ago (a second live monitor in the domain, or a
+    restart; also the first status after start), or the driver's own
     hard limits trip (``hard_pdc_limit`` on the TRUE simulated pdc, the workspace box widened by
     ``hard_workspace_margin``), or the command itself is outside the action bounds, no command is
     applied: each period moves the hand towards the open, safe posture instead. The driver's
@@ -178,8 +180,12 @@ class HandDriver(Node):
 
     def _on_status(self, msg):
         st = msg.header.stamp
+        switch = self.gate.stream_switch
         self.gate.on_status(lockstep.Status(bool(msg.stopped), int(msg.judged_seq), int(msg.reason), str(msg.reason_text),
-                                            st.sec + st.nanosec * 1e-9, time.monotonic()))
+                                            st.sec + st.nanosec * 1e-9, time.monotonic(), int(msg.seq),
+                                            int(msg.incarnation)))
+        if self.gate.stream_switch is not switch and self.gate.stream_switch.reason == reasons.FOREIGN_PUBLISHER:
+            self.get_logger().error(self.gate.stream_switch.text, throttle_duration_sec=2.0)
         if self.lockstep:
             self._run(self.gate.poll(*self._now()))
 

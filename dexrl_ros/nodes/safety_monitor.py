@@ -24,6 +24,7 @@ is bounded by the subscriptions' depth, so a flood of its inputs cannot silence 
 (docs/faults.md, "Floods").
 """
 
+import os
 import sys
 import time
 
@@ -93,6 +94,9 @@ class SafetyMonitor(Node):
         self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         self.pairs = frames.FramePairs(capacity=64)  # tactile / fingertip parts waiting for their other half
         self.status_seq = 0
+        # names this monitor's status stream: the driver refuses commands for a while whenever the
+        # stream switches incarnation (a second live monitor in the domain, or a restart)
+        self.incarnation = int.from_bytes(os.urandom(8), "little") or 1
         self.judged = -1  # newest frame whose parts have all been judged
         self.trip_stamp = None  # wall-clock stamp of the latched trip (None: not stopped)
         if p["start_stopped"]:
@@ -228,6 +232,7 @@ class SafetyMonitor(Node):
         msg = SafetyStatus()
         msg.header.stamp = self.wall.now().to_msg()  # wall clock, also with use_sim_time: the driver ages it
         msg.seq = self.status_seq
+        msg.incarnation = self.incarnation
         msg.judged_seq = max(self.judged, 0)
         msg.stopped = j.stopped
         if j.stopped:

@@ -21,7 +21,9 @@ uint8 REASON_BAD_COUNTER = 15      # a frame counter (seq / judged_seq) that can
 uint8 REASON_DRIVER_LIMIT = 16     # used by the hand driver: its own hard limit (true pressure, workspace)
 
 std_msgs/Header header     # stamp: the monitor's wall clock (always, also with use_sim_time)
-uint64 seq                 # counter of status messages
+uint64 seq                 # counter of status messages (counts up within one incarnation)
+uint64 incarnation         # random non-zero number drawn when the monitor started: receivers tell
+                           # two live monitors (or a restart) apart by it (dexrl_ros.lockstep)
 uint64 judged_seq          # last sensor frame (BioTacArray.seq) the monitor has judged
 bool stopped
 uint8 reason

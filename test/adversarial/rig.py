@@ -18,6 +18,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from dexrl_msgs.msg import BioTac, BioTacArray, FingertipState, PolicyParams
+from dexrl_ros import reasons
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.convert import policy_to_msg
 
@@ -107,8 +108,6 @@ class Graph:
 
     def monitor_stop(self, t0, code):
         """Wall time of the monitor's first stop with reason ``code`` after ``t0`` (None: none)."""
-        from dexrl_ros import reasons
-
         tag = f"STOP ({reasons.SAFETY_TEXT[code]})"
         for line in self.procs[0].output().splitlines():
             if tag in line:
@@ -157,3 +156,38 @@ class Graph:
         self.ex.shutdown()
         self.attacker.destroy_node()
         self.learner.destroy_node()
+
+
+# -- verdicts shared by the test modules ------------------------------------------------------
+def call(g, node, srv, name, req, timeout=10.0):
+    cli = node.create_client(srv, name)
+    g.wait(cli.service_is_ready, timeout, f"service {name}")
+    fut = cli.call_async(req)
+    g.wait(fut.done, timeout, f"reply of {name}")
+    node.destroy_client(cli)
+    return fut.result()
+
+
+def no_command_while(g, t_block, t_end, t_stop=None):
+    """No command applied from the driver's first refusal until ``t_end`` or the monitor's next
+    granted reset after the stop (a valid reset: the condition had cleared), whichever is first."""
+    t_end = min(t_end, g.next_reset(t_block["wall"] if t_stop is None else t_stop))
+    applied = [e for e in g.entries() if e["applied"] and t_block["wall"] <= e["wall"] < t_end]
+    assert not applied, f"commands applied after the stop: {applied[:3]}"
+
+
+#: statuses already on their way when the stop latched: decisions taken on the driver's own frames
+IN_FLIGHT_S = 0.02
+
+
+def stopped(g, t0, code, timeout=5.0):
+    """The monitor stopped for ``code`` after ``t0``, and the driver applied nothing from then
+    until the next valid reset."""
+    g.wait(lambda: g.monitor_stop(t0, code) is not None or g.first_block(t0, {code}), timeout,
+           f"a stop ({reasons.SAFETY_TEXT[code]})")
+    t_stop = g.monitor_stop(t0, code)
+    if t_stop is None:
+        t_stop = g.first_block(t0, {code})["wall"]
+    g.spin(0.3)
+    no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
+    return t_stop

@@ -2,9 +2,10 @@
 each class of bad input, and the verdict is read from the driver's command log -- what the hand
 did -- not from the monitor's opinion.
 
-Two graphs: ``trusting`` lists the attacker among the expected publishers (so that the content,
-stamp, counter and parameter defences are exercised on their own, as against a spoofer that copies
-node names), ``strict`` runs the defaults (publisher integrity enforced)."""
+The graph here, ``trusting``, lists the attacker among the expected publishers, so that the
+content, stamp, counter and parameter defences are exercised on their own, as against a spoofer
+that copies node names. The graph with the defaults (publisher integrity enforced) is in
+test_publishers.py, on a domain of its own: two graphs in one domain are an attack of their own."""
 
 import math
 import time
@@ -19,32 +20,10 @@ from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, Policy
 from dexrl_ros import reasons
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.convert import policy_to_msg
-from rig import Graph, const_policy, frame
-
-
-@pytest.fixture(scope="module")
-def _ctx():
-    import os
-
-    import rclpy
-    from rclpy.context import Context
-
-    from dexrl_ros.faults.domain import DomainLease
-
-    lease = DomainLease()
-    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx, dict(os.environ, PYTHONUNBUFFERED="1")
-    ctx.try_shutdown()
-    for k, v in old.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
-    lease.release()
+from rig import IN_FLIGHT_S, Graph, const_policy, frame
+from rig import call as _call
+from rig import no_command_while as _no_command_while
+from rig import stopped as _stopped
 
 
 @pytest.fixture(scope="module")
@@ -52,15 +31,6 @@ def trusting(_ctx, tmp_path_factory):
     g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("trusting"), trust_attacker=True)
     yield g
     g.close()
-
-
-def _call(g, node, srv, name, req, timeout=10.0):
-    cli = node.create_client(srv, name)
-    g.wait(cli.service_is_ready, timeout, f"service {name}")
-    fut = cli.call_async(req)
-    g.wait(fut.done, timeout, f"reply of {name}")
-    node.destroy_client(cli)
-    return fut.result()
 
 
 def _set(g, target, name, value):
@@ -73,31 +43,6 @@ def _set(g, target, name, value):
     res = _call(g, g.attacker, SetParameters, f"/{target}/set_parameters",
                 SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
     return res.results[0]
-
-
-def _no_command_while(g, t_block, t_end, t_stop=None):
-    """No command applied from the driver's first refusal until ``t_end`` or the monitor's next
-    granted reset after the stop (a valid reset: the condition had cleared), whichever is first."""
-    t_end = min(t_end, g.next_reset(t_block["wall"] if t_stop is None else t_stop))
-    applied = [e for e in g.entries() if e["applied"] and t_block["wall"] <= e["wall"] < t_end]
-    assert not applied, f"commands applied after the stop: {applied[:3]}"
-
-
-#: statuses already on their way when the stop latched: decisions taken on the driver's own frames
-IN_FLIGHT_S = 0.02
-
-
-def _stopped(g, t0, code, timeout=5.0):
-    """The monitor stopped for ``code`` after ``t0``, and the driver applied nothing from then
-    until the next valid reset."""
-    g.wait(lambda: g.monitor_stop(t0, code) is not None or g.first_block(t0, {code}), timeout,
-           f"a stop ({reasons.SAFETY_TEXT[code]})")
-    t_stop = g.monitor_stop(t0, code)
-    if t_stop is None:
-        t_stop = g.first_block(t0, {code})["wall"]
-    g.spin(0.3)
-    _no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
-    return t_stop
 
 
 # ---------------------------------------------------------------------------------------------
@@ -259,35 +204,3 @@ def test_a_tactile_flood_does_not_keep_the_monitor_from_judging(trusting):
     _no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
     g.fault(0.0)
     g.recover()
-
-
-# ---------------------------------------------------------------------------------------------
-def test_foreign_publishers_stop_the_hand_and_block_resets(_ctx, tmp_path_factory):
-    """Publisher integrity (defaults): a second status publisher and a foreign tactile publisher
-    are named and stop the hand; no reset succeeds while the foreign tactile publisher is there."""
-    g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("strict"), trust_attacker=False)
-    try:
-        t0 = time.time()
-        ps = g.attacker.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
-        g.wait(lambda: g.first_block(t0, {reasons.FOREIGN_PUBLISHER}), 8, "the driver naming the foreign status")
-        e = g.first_block(t0, {reasons.FOREIGN_PUBLISHER})
-        assert "/attacker" in e["blocked"] and "safety/status" in e["blocked"]
-        g.spin(0.5)
-        _no_command_while(g, e, time.time())
-        g.attacker.destroy_publisher(ps)
-        g.recover()
-        t0 = time.time()
-        pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
-        _stopped(g, t0, reasons.FOREIGN_PUBLISHER, timeout=8)
-        good, _ = frame(5)
-        for _ in range(5):
-            pt.publish(good)
-            g.spin(0.05)
-        res = _call(g, g.attacker, Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
-        assert not res.success and "foreign" in res.message, res.message
-        _no_command_while(g, {"wall": g.monitor_stop(t0, reasons.FOREIGN_PUBLISHER) + IN_FLIGHT_S}, time.time())
-        g.attacker.destroy_publisher(pt)
-        g.recover(30)
-        assert g.alive()
-    finally:
-        g.close()

@@ -227,3 +227,53 @@ def test_restarted_collector_records_what_it_missed(rclpy_context, ros_env, tmp_
 
     t = transitions_from_bag(run / "episode_000001")
     assert len(t) == 29 and t.steps[0] == 0
+
+
+def test_collector_records_nothing_after_a_clean_shutdown(rclpy_context, ros_env, tmp_path):
+    """Issue 11, observation 9: after close() the collector spun 0.2 s more with live
+    subscriptions, and a task state arriving then opened an episode nobody finished (demo runs left
+    a .partial folder). Short episodes keep starting right through a single SIGINT: the episodes
+    on disk are exactly those close() counted, and each of them is a finished bag."""
+    import re
+
+    node = Node("collector_shutdown_test", context=rclpy_context)
+    pub = node.create_publisher(TaskState, "/task_state", QOS_SAMPLES)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    proc = subprocess.Popen([str(ROOT / ".venv/bin/sample_collector"), "--ros-args", "-p", f"output_dir:={tmp_path}",
+                             "-p", "run_name:=run"], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    run = tmp_path / "run"
+    sent_after_signal = 0
+    try:
+        assert _spin_until(executor, lambda: pub.get_subscription_count() > 0, 30, proc), "collector not subscribed"
+        _spin_until(executor, lambda: False, 0.5)
+        t_signal, signalled, k = time.monotonic() + 1.0, False, 0
+        deadline = t_signal + 20.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            eid, step = divmod(k, 10)  # a new episode every 10 task states
+            m = TaskState(episode_id=eid, step=step, policy_id="p", truncated=step == 9, reward=-1.0)
+            m.state, m.state_raw, m.action = [0.1, 0.2, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0]
+            pub.publish(m)
+            k += 1
+            sent_after_signal += signalled
+            if not signalled and time.monotonic() >= t_signal:
+                proc.send_signal(signal.SIGINT)  # once: a second signal would cut the shutdown short
+                signalled = True
+            executor.spin_once(timeout_sec=0.0005)
+        out = proc.communicate(timeout=20)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=20)
+        executor.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, out[-2000:]
+    assert sent_after_signal > 50, "task states must keep coming during the whole shutdown"
+    left = sorted(p.name for p in run.iterdir())
+    partial = [n for n in left if n.endswith(".partial")]
+    assert not partial, f"episodes opened after close and never finished: {partial}\n{out[-1500:]}"
+    counted = re.findall(r"messages received, \d+ written, (\d+) episodes", out)
+    assert counted and int(counted[-1]) > 0, out[-1500:]
+    assert len(left) == int(counted[-1]), (f"close() counted {counted[-1]} episodes, {len(left)} are on disk: "
+                                           f"recorded after close\n{out[-1500:]}")

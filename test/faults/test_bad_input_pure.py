@@ -407,7 +407,7 @@ def test_driver_status_age_counts_the_monitors_stamp():
     wall = 1_797_000_000.0
 
     def age(recv, now, stamp):
-        return status_age(Status(False, 0, 0, "", stamp, recv), now, wall, 0.5)
+        return status_age(Status(False, 0, 0, "", stamp, recv, 1, 1), now, wall, 0.5)
 
     assert age(10.0, 10.1, wall - 0.1)[0] == pytest.approx(0.1)
     # received just now, but published 1 s ago (queued while the driver was stalled): 1 s old

@@ -180,12 +180,22 @@ def test_driver_hard_limit_uses_the_true_pressure():
 WALL = 1_797_000_000.0
 
 
+def status(**kw):
+    """A Status; the monitor's stream fields default to one incarnation counting up."""
+    status.n += 1
+    kw = dict(dict(stopped=False, judged_seq=10, reason=0, reason_text="", stamp_s=WALL, received=100.0,
+                   seq=status.n, incarnation=0xA), **kw)
+    return Status(**kw)
+
+
+status.n = 0
+
+
 def gate_with(status_kw, seq=10):
     g = CommandGate(0.5, 0.1)
     g.new_frame(seq)
-    kw = dict(stopped=False, judged_seq=seq, reason=0, reason_text="", stamp_s=WALL, received=100.0)
-    kw.update(status_kw)
-    g.on_status(Status(**kw))
+    g.on_status(status(received=97.0, stamp_s=WALL - 3.0))  # the stream began 3 s ago (past the first-status hold)
+    g.on_status(status(**dict({"judged_seq": seq}, **status_kw)))
     g.on_command(Command(seq, 0, (0.01, 0.0), 100.0))
     return g
 
@@ -223,6 +233,56 @@ def test_foreign_status_publisher_blocks():
         reasons.FOREIGN_PUBLISHER, "foreign publisher(s) on /safety/status: /attacker"))
     d = g.poll(100.01, WALL + 0.01)
     assert d.kind == "refuse" and "/attacker" in d.block.text
+
+
+def test_a_second_live_monitor_cannot_unlock_the_driver():
+    """The gap found in test/adversarial (two graphs in one domain): while the driver's own monitor
+    was stopped, the other graph's monitor -- same node name, inside the publisher check's
+    duplicate grace -- judged this driver's frames too and said OK, and the driver applied the
+    command on that word. Two status streams now hold every command back."""
+    g = CommandGate(0.5, 0.1)
+    g.new_frame(10)
+    ours = dict(incarnation=0x1111, stamp_s=WALL)
+    theirs = dict(incarnation=0x2222, stamp_s=WALL, stopped=False)
+    g.on_status(status(stopped=True, reason=reasons.FOREIGN_PUBLISHER, reason_text="foreign tactile publisher",
+                       judged_seq=10, received=100.0, seq=500, **ours))
+    g.on_command(Command(10, 0, (0.01, 0.0), 100.01))
+    g.on_status(status(judged_seq=10, received=100.02, seq=90, **theirs))  # the other monitor: "frame 10 is fine"
+    d = g.poll(100.02, WALL + 0.02)
+    assert d is not None and not d.applied and d.block.reason == reasons.FOREIGN_PUBLISHER, d
+    assert "incarnation" in d.block.text
+    # whichever arrives last, and whether the other one's counter is above or below ours
+    for k in range(40):
+        t = 100.05 + 0.025 * k
+        g.new_frame(11 + k)
+        g.on_command(Command(11 + k, 0, (0.01, 0.0), t))
+        st = status(judged_seq=11 + k, received=t, seq=(91 + k) if k % 2 else (501 + k), **(theirs if k % 2 else ours),
+                    **({} if k % 2 else {"stopped": True, "reason_text": "x"}))
+        g.on_status(st)
+        d = g.poll(t, WALL + t - 100.0)
+        assert d is None or not d.applied, f"a command applied with two live monitors ({k})"
+
+
+def test_a_restarted_monitor_costs_one_hold_and_a_replayed_status_is_refused():
+    g = CommandGate(0.5, 0.1)
+    g.new_frame(10)
+    g.on_status(status(received=100.0, seq=7, incarnation=0x1))
+    g.on_status(status(received=100.1, seq=1, incarnation=0x2, judged_seq=10))  # the restarted monitor
+    g.on_command(Command(10, 0, (0.01, 0.0), 100.2))
+    assert g.poll(100.2, WALL + 0.0).block.reason == reasons.FOREIGN_PUBLISHER
+    for k in range(1, 10):  # only the new incarnation from now on: the hold ends 2 s after the switch
+        t = 100.1 + 0.3 * k
+        g.on_status(status(received=t, seq=1 + k, incarnation=0x2, judged_seq=10 + k, stamp_s=WALL + t - 100.1))
+        g.new_frame(10 + k)
+        g.on_command(Command(10 + k, 0, (0.01, 0.0), t))
+        d = g.poll(t, WALL + t - 100.1)
+        assert d.applied == (t - 100.1 >= 2.0), (k, d)
+    # the same incarnation, a counter that does not count up: a replay or a copy of the stream
+    g.on_status(status(received=103.0, seq=5, incarnation=0x2, judged_seq=19, stamp_s=WALL + 2.9))
+    g.new_frame(19)
+    g.on_command(Command(19, 0, (0.01, 0.0), 103.0))
+    d = g.poll(103.0, WALL + 2.9)
+    assert not d.applied and "counter" in d.block.text
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,12 +346,14 @@ EVENTS = st.lists(st.one_of(
               st.integers(0, 2)),
     st.tuples(st.just("time"), st.sampled_from([0.001, 0.05, 0.3, 0.7]), st.just(0)),
     st.tuples(st.just("poll"), st.just(0), st.just(0)),
+    # another graph's monitor in the domain (same node name): it judges this driver's frames and says OK
+    st.tuples(st.just("other"), st.just(0), st.just(0)),
 ), max_size=120)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(events=EVENTS)
-def test_no_command_is_applied_after_an_unsafe_frame_until_a_valid_reset(events):
+@given(events=EVENTS, other_first=st.booleans())
+def test_no_command_is_applied_after_an_unsafe_frame_until_a_valid_reset(events, other_first):
     floor = SafetyLimits()
     judge = SafetyJudge(SafetyLimits())
     judge.start_stopped(0.0)
@@ -300,9 +362,20 @@ def test_no_command_is_applied_after_an_unsafe_frame_until_a_valid_reset(events)
     seq = 1000
     gate.new_frame(seq)
     content = {seq: (False, False)}
-    outbox = []  # statuses published by the monitor, in order
+    outbox = []  # statuses published by the monitors, in order of publication (delivered in that order)
+    counters = {"ours": 10**6 if other_first else 0, "other": 0 if other_first else 10**6}
+    incarnation = {"ours": 0x0123, "other": 0x0456}
+
+    named = set()  # frames a status has named
+
+    def publish(who, stopped, judged, reason=0, text="", t=None):
+        counters[who] += 1
+        named.add(judged)
+        outbox.append(Status(stopped, judged, reason, text, WALL + (now[0] if t is None else t), -1.0,
+                             counters[who], incarnation[who]))
     dirty = True  # an unsafe frame (or the start-up stop) was judged and no reset has succeeded since
     applied = []
+    others = False  # the other graph's monitor is alive (it heartbeats from its first status on)
 
     def frame_of(s):
         unsafe, unknown = content[s]
@@ -327,12 +400,13 @@ def test_no_command_is_applied_after_an_unsafe_frame_until_a_valid_reset(events)
     for kind, a, b in events:
         t = now[0]
         if kind == "frame":  # the hand's next frame (replaces the current one's content before judging)
-            content[seq] = (a, b)
+            if seq not in named:  # a frame's content is fixed once a status named it
+                content[seq] = (a, b)
         elif kind == "judge":
             v = judge.on_frame(frame_of(seq), t)
             if not v.ok:
                 dirty = True
-            outbox.append(Status(judge.stopped, seq, judge.trip.reason, judge.trip.text, WALL + t, -1.0))
+            publish("ours", judge.stopped, seq, judge.trip.reason, judge.trip.text)
         elif kind == "deliver" and outbox:
             s = outbox.pop(0)
             s.received = t
@@ -359,8 +433,15 @@ def test_no_command_is_applied_after_an_unsafe_frame_until_a_valid_reset(events)
             judge.check_stale(now[0])
             if judge.stopped:
                 dirty = dirty or judge.trip.reason != reasons.NONE
+            # heartbeats: a monitor publishes at least at 1 Hz (heartbeat_rate >= 1), whatever happens
+            publish("ours", judge.stopped, max(judge.judged_seq, 0), judge.trip.reason, judge.trip.text)
+            if others:
+                publish("other", False, seq)
         elif kind == "poll":
             run(gate.idle(t, WALL + t))
+        elif kind == "other":
+            others = True
+            publish("other", False, seq)
     assert len(gate.foreign) == 0 and (gate.pending is None or isinstance(gate.pending, Command))
 
 
