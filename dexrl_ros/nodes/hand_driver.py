@@ -299,8 +299,9 @@ class HandDriver(Node):
         self.last_publish = time.monotonic()
 
     def close(self):
-        if self.log:
-            self.log.close()
+        log, self.log = self.log, None  # run_node spins a little after close(): decisions then are not logged
+        if log:
+            log.close()
         self.hand.close()
 
 
