@@ -166,7 +166,10 @@ def latencies(trials, domain, log_dir, rate=100.0):
     from dexrl_ros.nodes import common
 
     env = _env(domain)
-    monitor = _start("safety_monitor", env, log_dir, "safety_monitor.yaml", {"stale_timeout": 5.0})
+    # this process injects the frames: it is the monitor's expected sensor publisher here (publisher
+    # integrity stays on, as in the graph; any other publisher would be a stop)
+    monitor = _start("safety_monitor", env, log_dir, "safety_monitor.yaml",
+                     {"stale_timeout": 5.0, "sensor_publishers": "[bench_latency]"})
     listener = subprocess.Popen([sys.executable, __file__, "--oneway-listener", str(trials)], env=env,
                                 stdout=subprocess.PIPE, text=True)
     os.environ.update(env)
@@ -246,22 +249,29 @@ def main():
     ap.add_argument("--backend", default="mujoco", choices=("mujoco", "kinematic"))
     ap.add_argument("--samples", type=int, default=20000)
     ap.add_argument("--trials", type=int, default=300)
-    ap.add_argument("--domain", type=int, default=117)
+    ap.add_argument("--domain", type=int, default=None,
+                    help="first of three ROS_DOMAIN_IDs to use (default: leased, dexrl_ros.faults.domain)")
     ap.add_argument("--with-learning", action="store_true", help="also measure with the learner iterating")
     args = ap.parse_args()
+    leases = []
+    if args.domain is None:  # three domains nobody else on this machine uses meanwhile
+        from dexrl_ros.faults.domain import DomainLease
+
+        leases = [DomainLease() for _ in range(3)]
+    domains = [lease.domain for lease in leases] or [args.domain + k for k in range(3)]
     log_dir = tempfile.mkdtemp(prefix="bench_graph_")
     inproc = inprocess_rate(args.backend, 5000)
     print(f"in-process ({args.backend}): {inproc:.0f} samples/s")
-    rate, dt, n = graph_rate(args.backend, args.samples, args.domain, log_dir)
+    rate, dt, n = graph_rate(args.backend, args.samples, domains[0], log_dir)
     print(f"graph ({args.backend}, lockstep): {n} samples in {dt:.1f} s = {rate:.0f} samples/s "
           f"({100 * rate / inproc:.0f}% of in-process)")
     extra = {}
     if args.with_learning:
-        lrate, ldt, ln = graph_rate(args.backend, args.samples, args.domain + 2, log_dir, learning=True)
+        lrate, ldt, ln = graph_rate(args.backend, args.samples, domains[2], log_dir, learning=True)
         print(f"graph ({args.backend}, lockstep, learning, 2000 samples per iteration): {ln} samples in {ldt:.1f} s "
               f"= {lrate:.0f} samples/s")
         extra["samples_per_s_learning"] = round(lrate, 1)
-    estop, oneway = latencies(args.trials, args.domain + 1, log_dir)
+    estop, oneway = latencies(args.trials, domains[1], log_dir)
     print(f"e-stop latency over {estop.size} trips: median {np.median(estop):.3f} ms, p99 {np.percentile(estop, 99):.3f} ms")
     print(f"bare DDS one-way over {oneway.size} messages: median {np.median(oneway):.3f} ms, "
           f"p99 {np.percentile(oneway, 99):.3f} ms")

@@ -37,10 +37,12 @@ def const_policy(policy_id="fixed"):
 
 
 def frame(seq, pdc=2100, names=NAMES, tips=None):
+    """A tactile + fingertips pair; ``pdc`` one value for every finger or one per finger."""
     arr = BioTacArray(seq=seq, finger_names=list(names))
     fingers = []
-    for n in names:
-        b = BioTac(finger_name=n, pdc=pdc, tdc=2500, tac=2048)
+    pdcs = list(pdc) if isinstance(pdc, (list, tuple)) else [pdc] * len(names)
+    for n, p in zip(names, pdcs):
+        b = BioTac(finger_name=n, pdc=p, tdc=2500, tac=2048)
         b.pac = np.full(22, 2048, np.uint16)
         b.electrodes = np.full(19, 3000, np.uint16)
         fingers.append(b)

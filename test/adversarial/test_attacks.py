@@ -34,7 +34,9 @@ def trusting(_ctx, tmp_path_factory):
 
 
 def _set(g, target, name, value):
-    if isinstance(value, list):
+    if isinstance(value, bool):
+        v = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    elif isinstance(value, list):
         v = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value) \
             if (not value or isinstance(value[0], str)) else \
             ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
@@ -47,19 +49,21 @@ def _set(g, target, name, value):
 
 # ---------------------------------------------------------------------------------------------
 def test_unknown_finger_names_stop_the_hand(trusting):
-    """Observation 1: names '' / 'Index' with pdc 3777, and unknown fingertips at x = 0.987 m."""
+    """Observation 1: the finger named '' / 'Index' has pdc 3777 (the others are normal), and its
+    fingertip is at x = 0.987 m: a79b413 skipped the unknown finger and stopped nothing."""
     g = trusting
     pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
     pf = g.attacker.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
     g.wait(lambda: pt.get_subscription_count() and pf.get_subscription_count(), 10, "the attacker matched")
     for names in (["", "middle", "ring", "thumb"], ["Index", "middle", "ring", "thumb"]):
         t0 = time.time()
-        tac, tips = frame(7, pdc=3777, names=names)
+        tac, tips = frame(7, pdc=[3777, 2100, 2100, 2100], names=names)
         pt.publish(tac)
         _stopped(g, t0, reasons.UNKNOWN_FINGER)
         g.recover()
     t0 = time.time()
-    _, tips = frame(8, names=["Index", "middle", "ring", "thumb"], tips=[(0.987, 0.0, 0.03)] * 4)
+    _, tips = frame(8, names=["Index", "middle", "ring", "thumb"],
+                    tips=[(0.987, 0.0, 0.03), (0.1, 0.0, 0.03), (0.1, -0.03, 0.03), (0.1, 0.02, 0.0)])
     pf.publish(tips)
     _stopped(g, t0, reasons.UNKNOWN_FINGER)
     g.attacker.destroy_publisher(pt)
@@ -115,6 +119,36 @@ def test_second_status_publisher_with_odd_stamps_unlocks_nothing(trusting):
     _no_command_while(g, t_stop, time.time())
     g.attacker.destroy_publisher(ps)
     g.fault(0.0)
+    g.recover()
+
+
+def test_fake_ok_statuses_do_not_unlock_a_latched_monitor(trusting):
+    """Observation 3 as it was seen: the monitor latched (an over-pressure frame; nobody resets it),
+    and a second publisher sends 'OK' statuses with stamp 0 (a79b413 then aged them by receive time
+    only) claiming the newest frames. Not one command may be applied until a real reset."""
+    g = trusting
+    r = _set(g, "policy_executor", "auto_reset_safety", False)
+    assert r.successful, r.reason
+    ps = g.attacker.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+    pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    g.wait(lambda: ps.get_subscription_count() >= 2 and pt.get_subscription_count() >= 2, 10, "matched")
+    t0 = time.time()
+    pt.publish(frame(7, pdc=3777)[0])
+    t_stop = {"wall": _stopped(g, t0, reasons.OVER_PRESSURE) + IN_FLIGHT_S}
+    tac = []
+    sub = g.attacker.create_subscription(BioTacArray, common.TOPIC_TACTILE, lambda m: tac.append(m.seq), 10)
+    end = time.monotonic() + 2.0
+    k = 0
+    while time.monotonic() < end:
+        # stamp 0 (the default header), judged_seq the driver's newest frame or beyond
+        ps.publish(SafetyStatus(seq=k, judged_seq=(tac[-1] if tac and k % 2 else 2**64 - 1), stopped=False))
+        k += 1
+        g.spin(0.004)
+    _no_command_while(g, t_stop, time.time())
+    g.attacker.destroy_subscription(sub)
+    g.attacker.destroy_publisher(ps)
+    g.attacker.destroy_publisher(pt)
+    assert _set(g, "policy_executor", "auto_reset_safety", True).successful
     g.recover()
 
 
