@@ -54,7 +54,8 @@ def test_unknown_finger_names_stop_the_hand(trusting):
     g = trusting
     pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
     pf = g.attacker.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
-    g.wait(lambda: pt.get_subscription_count() and pf.get_subscription_count(), 10, "the attacker matched")
+    # both readers (monitor and executor): a frame sent before the monitor matched would be lost
+    g.wait(lambda: pt.get_subscription_count() >= 2 and pf.get_subscription_count() >= 2, 10, "the attacker matched")
     for names in (["", "middle", "ring", "thumb"], ["Index", "middle", "ring", "thumb"]):
         t0 = time.time()
         tac, tips = frame(7, pdc=[3777, 2100, 2100, 2100], names=names)
