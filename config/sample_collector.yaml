@@ -13,3 +13,7 @@
     task_state_topic: task_state
     safety_topic: safety/status
     policy_topic: policy
+    samples_topic: episode_samples  # each finished episode's transitions to the learner ("" = off)
+    hand: ""                  # name in the fleet (part of every episode key); "" = namespace, or host name
+    samples_history: 1000     # episodes kept for a late or restarted learner (~10 kB each)
+    republish_on_start: 1000  # restarted into an existing run folder: publish its newest N bags again

@@ -7,6 +7,15 @@ Batching rule: episodes are added whole, in the order they finished; as soon as 
 through the incremental sums, AC-REPS on the new batch). Each episode is identified by a key (its
 bag path, or its episode id) and is used at most once, also across restarts.
 
+Which samples AC-REPS sees (``reps_samples``): ``current`` (default) -- not those drawn from
+another policy of this session: a transition whose policy id is one of this session's
+(``<run_id>/it<k>``) but not the one in force (a fleet's stragglers: episodes a hand finished
+under the previous policy after the learner had iterated) joins LSTD's sums only and does not
+count towards ``samples_per_iteration``; AC-REPS's q (eq 2.19) is then the current policy.
+Transitions of unknown provenance -- no policy id, or one of another run (a data set learned
+offline, a bag recorded by other software) -- count as current, as before. ``all``: every new
+sample counts.
+
 Checkpoints are written atomically after every iteration (a temporary file in the same folder,
 flushed to disk, then renamed over the old one): a crash leaves the previous checkpoint or the
 new one, never half a file. They hold the PolicyIteration state (A_hat, b_hat, policy, counters,
@@ -33,16 +42,29 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be used (unreadable, truncated, of another format)."""
 
 
+class EpisodeConflict(ValueError):
+    """An episode key used before arrives with other content (two hands under one name?)."""
+
+
+REPS_SAMPLES = ("current", "all")
+
+
 class LearnerSession:
-    def __init__(self, learner_cfg: dict, samples_per_iteration: int, run_id: str = "run"):
+    def __init__(self, learner_cfg: dict, samples_per_iteration: int, run_id: str = "run",
+                 reps_samples: str = "current"):
         if int(samples_per_iteration) < 1:
             raise ValueError(f"samples_per_iteration: must be >= 1, got {samples_per_iteration!r}")
+        if reps_samples not in REPS_SAMPLES:
+            raise ValueError(f"reps_samples: must be one of {', '.join(REPS_SAMPLES)}, got {reps_samples!r}")
         self.pi = PolicyIteration(learner_config(learner_cfg))
         self.samples_per_iteration = int(samples_per_iteration)
         self.run_id = str(run_id)
+        self.reps_samples = reps_samples
         self.consumed: list[str] = []  # episode keys, in order
         self._consumed_set: set[str] = set()
+        self.digests: dict[str, str] = {}  # key -> content digest, where the caller gave one
         self.skipped = 0
+        self.stale_samples = 0  # samples of an older policy: LSTD only
         self._name_policy(self.pi.policy)
 
     # -- state ---------------------------------------------------------------------------------
@@ -66,14 +88,24 @@ class LearnerSession:
         policy.policy_id = f"{self.run_id}/it{policy.iteration}"
 
     # -- episodes ------------------------------------------------------------------------------
-    def add_episode(self, key: str, transitions: dict) -> list:
-        """Add one finished episode's transitions (dict of arrays, see TRANSITION_KEYS).
+    def is_used(self, key: str) -> bool:
+        return str(key) in self._consumed_set
+
+    def add_episode(self, key: str, transitions: dict, policy_ids=None, digest: str | None = None) -> list:
+        """Add one finished episode's transitions (dict of arrays, see TRANSITION_KEYS);
+        ``policy_ids`` (N,) names the policy that chose each transition's action (None: all
+        current). ``digest`` (optional) identifies the content: a used key arriving again with
+        another digest raises EpisodeConflict.
 
         Returns a list of (report, policy) for the iterations this triggered (zero or one).
         An episode whose key was used before is skipped (returns []).
         """
         key = str(key)
         if key in self._consumed_set:
+            old = self.digests.get(key)
+            if digest is not None and old is not None and old != digest:
+                raise EpisodeConflict(f"episode {key} arrived again with other content (two hands under one "
+                                      "name, or a bag rewritten?): not used again")
             self.skipped += 1
             return []
         missing = [k for k in TRANSITION_KEYS if k not in transitions]
@@ -81,9 +113,20 @@ class LearnerSession:
             raise ValueError(f"transitions of {key}: missing {', '.join(missing)}")
         n = int(np.asarray(transitions["r"]).size)
         if n:
-            self.pi.add_samples(*(transitions[k] for k in TRANSITION_KEYS))
+            current = self._current_mask(policy_ids, n)
+            cols = [np.asarray(transitions[k]) for k in TRANSITION_KEYS]
+            if current.all():
+                self.pi.add_samples(*cols)
+            else:
+                # the same split offline and live: current rows first (LSTD + AC-REPS), then the rest
+                if current.any():
+                    self.pi.add_samples(*(c[current] for c in cols))
+                self.pi.add_samples(*(c[~current] for c in cols), improve=False)
+                self.stale_samples += int((~current).sum())
         self.consumed.append(key)
         self._consumed_set.add(key)
+        if digest is not None:
+            self.digests[key] = str(digest)
         if self.converged or self.pi.n_pending < self.samples_per_iteration:
             return []
         report, policy = self.pi.iterate()
@@ -92,12 +135,23 @@ class LearnerSession:
         report["episodes"] = len(self.consumed)
         return [(report, policy)]
 
+    def _current_mask(self, policy_ids, n):
+        if policy_ids is None or self.reps_samples == "all":
+            return np.ones(n, dtype=bool)
+        pids = np.asarray(policy_ids, dtype=object).ravel()
+        if pids.size != n:
+            raise ValueError(f"policy_ids: {pids.size} ids for {n} transitions")
+        cur, own = self.pi.policy.policy_id, f"{self.run_id}/it"
+        return np.array([p == cur or not str(p).startswith(own) for p in pids], dtype=bool)
+
     # -- checkpoints ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
         d = self.pi.state_dict()
         d["format"] = _FORMAT
         d["session_json"] = json.dumps({"samples_per_iteration": self.samples_per_iteration,
-                                        "run_id": self.run_id, "consumed": self.consumed})
+                                        "run_id": self.run_id, "consumed": self.consumed,
+                                        "reps_samples": self.reps_samples, "digests": self.digests,
+                                        "stale_samples": self.stale_samples})
         return d
 
     def save(self, path) -> Path:
@@ -129,6 +183,11 @@ class LearnerSession:
             self.run_id = str(meta["run_id"])
             self.consumed = list(meta["consumed"])
             self._consumed_set = set(self.consumed)
+            self.reps_samples = str(meta.get("reps_samples", "all"))  # checkpoints before the fleet: all
+            if self.reps_samples not in REPS_SAMPLES:
+                raise CheckpointError(f"{path}: reps_samples {self.reps_samples!r} is not one of {REPS_SAMPLES}")
+            self.digests = {str(k): str(v) for k, v in dict(meta.get("digests", {})).items()}
+            self.stale_samples = int(meta.get("stale_samples", 0))
             self.skipped = 0
             self._name_policy(self.pi.policy)
         except CheckpointError:
@@ -138,27 +197,66 @@ class LearnerSession:
         return self
 
 
+def read_order(path) -> tuple[list, str]:
+    """(episode keys in the order the learner used them, run_id) from a learner checkpoint:
+    what ``dexrl learn --order`` replays."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            fmt = str(z["format"].item()) if "format" in z.files else ""
+            meta = json.loads(str(z["session_json"].item())) if "session_json" in z.files else None
+    except FileNotFoundError:
+        raise
+    except Exception as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if fmt != _FORMAT or meta is None:
+        raise CheckpointError(f"{path}: not a dexrl_ros learner checkpoint (format {fmt!r})")
+    return [str(k) for k in meta["consumed"]], str(meta["run_id"])
+
+
+def bag_fleet_key(bag_path) -> str | None:
+    """The fleet key a collector wrote into an episode bag (metadata.yaml custom_data
+    ``dexrl.fleet_key``), or None."""
+    import yaml
+
+    meta = Path(bag_path) / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    try:
+        info = yaml.load(meta.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+        key = (info["rosbag2_bagfile_information"].get("custom_data") or {}).get("dexrl.fleet_key")
+    except Exception:
+        return None
+    return str(key) if key else None
+
+
 def episode_key(bag_path) -> str:
-    """The identity of an episode bag: its resolved absolute path."""
-    return str(Path(bag_path).resolve())
+    """The identity of an episode bag: the fleet key the collector wrote into it, else its
+    resolved absolute path."""
+    return bag_fleet_key(bag_path) or str(Path(bag_path).resolve())
 
 
-def bag_episodes(path, report=None, task_state_topic="task_state", raw_topics=None):
+def bag_episodes(path, report=None, task_state_topic="task_state", raw_topics=None, key=None):
     """(key, transitions dict, Transitions) for every episode under ``path`` (a bag, a run
-    folder, ...), in bag order -- what the live learner feeds per announced bag, and offline
-    learning per found bag. A collector bag holds one episode, keyed by its path; a bag holding
-    several (``ros2 bag record``) is split, each keyed ``<path>#episode=<id>``."""
+    folder, ...), in bag order -- what a collector publishes per finished bag (EpisodeSamples),
+    and offline learning per found bag. A collector bag holds one episode, keyed by its fleet key
+    (:func:`episode_key`); a bag holding several (``ros2 bag record``) is split, each keyed
+    ``<key>#episode=<id>``. ``Transitions.policy_ids`` names each transition's policy.
+    ``key``: the key of the one bag ``path`` is, when the caller knows it (the collector that
+    just wrote it), instead of reading it from the bag's metadata."""
     from dexrl_ros.bags.reader import find_bags
     from dexrl_ros.bags.transitions import transitions_from_bag
 
-    for bag in find_bags(path, report):
+    bags = find_bags(path, report)
+    for bag in bags:
         t = transitions_from_bag(bag, task_state_topic, report=report, raw_topics=raw_topics)
+        k = key if key and len(bags) == 1 else episode_key(bag)
         parts = t.by_episode()
         if len(parts) <= 1:
-            yield episode_key(bag), dict(zip(TRANSITION_KEYS, t.arrays())), t
+            yield k, dict(zip(TRANSITION_KEYS, t.arrays())), t
             continue
         for eid, part in parts:
-            yield f"{episode_key(bag)}#episode={eid}", dict(zip(TRANSITION_KEYS, part.arrays())), part
+            yield f"{k}#episode={eid}", dict(zip(TRANSITION_KEYS, part.arrays())), part
 
 
 def learner_settings(learning_yaml=None, section="stabilisation"):

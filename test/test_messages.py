@@ -38,6 +38,8 @@ def _fill(msg, rng, depth=0):
         elif typ.startswith("double[") or typ.startswith("sequence<double"):
             n = len(cur) if typ.startswith("double[") else 4
             setattr(msg, name, rng.normal(size=n))
+        elif typ == "sequence<boolean>":
+            setattr(msg, name, [True, False, True])
         elif typ == "sequence<string>":
             setattr(msg, name, ["index", "thumb"])
         elif typ.startswith("sequence<"):

@@ -17,6 +17,10 @@ episode (see :mod:`dexrl_ros.bags.writer`). Episode boundaries come from the tas
   executor's task-state history (TRANSIENT_LOCAL), which repeats the episodes the crashed
   collector had finished. Episodes it had not finished (the open one, those run while no collector
   was up) are recorded from that history.
+
+With ``key_prefix`` (``<hand>/<run>``, see :mod:`dexrl_ros.fleet`) every bag carries its fleet key
+``<key_prefix>/<bag folder>`` in its metadata (custom_data ``dexrl.fleet_key``), and the summary
+names it: the learner's episode key, which offline learning finds again in the bag.
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ class EpisodeSummary:
     policy_id: str
     bag_path: str
     message_counts: dict = field(default_factory=dict)
+    key: str = ""  # fleet key (with key_prefix), else ""
 
 
 def decode_task_state(data):
@@ -70,6 +75,7 @@ class _Episode:
         self.policy_id = ""
         self.nonfinite_rewards = 0
         self.last_step = -1
+        self.key = ""
 
 
 class EpisodeRecorder:
@@ -82,7 +88,7 @@ class EpisodeRecorder:
 
     def __init__(self, run_dir, topics, task_state_topic, latched_topics=(), compress=True,
                  preroll_max=5000, decode=decode_task_state, clock=time.time_ns, custom_data=None,
-                 qos=None):
+                 qos=None, key_prefix=""):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.topics = dict(topics)
@@ -95,6 +101,7 @@ class EpisodeRecorder:
         self.clock = clock
         self.custom_data = dict(custom_data or {})
         self.qos = qos
+        self.key_prefix = str(key_prefix)
         self.preroll = collections.deque(maxlen=int(preroll_max))
         self.latched = {}
         self.episode = None
@@ -187,6 +194,9 @@ class EpisodeRecorder:
         for k, v in self.custom_data.items():
             writer.set_custom_data(k, v)
         self.episode = _Episode(eid, writer)
+        if self.key_prefix:
+            self.episode.key = f"{self.key_prefix}/{name}"
+            writer.set_custom_data("dexrl.fleet_key", self.episode.key)
         for topic, (_, data) in sorted(self.latched.items()):
             self._write(topic, t, data)  # the latched state in force at the start
         while self.preroll:
@@ -214,7 +224,7 @@ class EpisodeRecorder:
         self.stats["episodes"] += 1
         self.episode_io_ns += time.perf_counter_ns() - t0
         return EpisodeSummary(ep.id, ep.steps, ep.ret, reason, reason_text, ep.policy_id, str(path),
-                              dict(w.counts))
+                              dict(w.counts), ep.key)
 
     def close(self, reason=REASON_ABORTED, reason_text="aborted: recorder shut down"):
         """Finish the open episode (if any); returns its summary or None."""

@@ -104,11 +104,13 @@ class PolicyIteration:
         out["terminal"] = terminal.astype(bool)
         return out
 
-    def add_samples(self, s, a, r, s_next, a_next, terminal=None):
+    def add_samples(self, s, a, r, s_next, a_next, terminal=None, improve=True):
         """Accumulate a batch (eq 3.2) and keep it for the next AC-REPS step.
 
         s, s_next (N, Ds); a, a_next (N, da); r (N,); terminal (N,) bool (phi' = 0 where True).
         Features are evaluated chunk-wise, so memory does not grow with N beyond the inputs.
+        ``improve=False``: LSTD only -- samples not drawn from the current policy (a fleet's
+        stragglers) join A_hat, b_hat but not the AC-REPS batch, and do not count as pending.
         """
         b = self._check_samples(s, a, r, s_next, a_next, terminal)
         n = b["r"].size
@@ -125,6 +127,8 @@ class PolicyIteration:
                 phi_next = self.q_features(b["s_next"][idx], b["a_next"][idx])
                 self.accumulator.add(phi, phi_next, b["r"][idx], b["terminal"][idx], is_test[idx],
                                      check=False, overwrite=True)
+        if not improve:
+            return
         cap = self.config["reps_max_samples"]
         for k in _SAMPLE_KEYS:
             x = b[k] if self._batch[k] is None else np.concatenate([self._batch[k], b[k]])

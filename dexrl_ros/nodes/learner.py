@@ -1,16 +1,26 @@
-"""learner: policy iteration (LSTD + AC-REPS) on the episodes the sample collector finished.
+"""learner: policy iteration (LSTD + AC-REPS) on the episodes the hands' sample collectors finished.
 
-For every ``episodes`` announcement (EpisodeSummary) it reads that episode's bag, rebuilds the
-transitions (s, a, r, s', a') with :mod:`dexrl_ros.bags.transitions` -- the same code ``dexrl
-learn`` uses offline, so live and offline learning see identical data -- and adds them to a
-:class:`dexrl_ros.training.LearnerSession`. Whenever ``samples_per_iteration`` new samples are in
-it runs one policy-iteration step, publishes the new policy on ``policy`` (transient_local),
-the progress on ``learner/progress`` and as one log line, and writes the checkpoint atomically.
+Each finished episode arrives over DDS as one dexrl_msgs/EpisodeSamples message on
+``samples_topic`` (``episode_samples``; ``/fleet/episode_samples`` in a fleet): its transitions
+(s, a, r, s', a'), rebuilt by the collector from the episode's bag with
+:func:`dexrl_ros.training.bag_episodes` -- the same code ``dexrl learn`` uses offline -- and the
+policy that chose each action. The learner reads no files of the hands. It adds each episode
+whole to a :class:`dexrl_ros.training.LearnerSession`, at most once per fleet-wide key
+(``<hand>/<run>/<bag>``), and whenever ``samples_per_iteration`` new samples drawn from the current
+policy are in (``reps_samples: current``; older samples go to LSTD only) it runs one
+policy-iteration step, publishes the new policy on ``policy`` (transient_local), the progress on
+``learner/progress`` and as one log line, and writes the checkpoint atomically (it lists the
+episode keys in the order used: ``dexrl learn --order`` replays it).
+
 On start it resumes from ``checkpoint`` if that file exists (``resume``), else it publishes the
-initial policy N(0, Sigma_0). With ``stop_when_converged`` it exits (code 0) once tr(Sigma) is
-below the tolerance or the iteration cap is reached; the launcher then shuts the graph down.
+initial policy N(0, Sigma_0). The samples subscription is transient_local: a learner that starts
+late or restarts receives each collector's recent history and skips the keys it has used. With
+``stop_when_converged`` it exits (code 0) once tr(Sigma) is below the tolerance or the iteration
+cap is reached; the launcher then shuts the graph down.
 
 ``offline_bags`` (paths of bags or run folders) are learned from at start, before live episodes.
+A malformed samples message (sizes, dimensions, non-finite values, too large) is rejected with a
+logged reason naming the field; the learner goes on.
 """
 
 import sys
@@ -19,10 +29,10 @@ from pathlib import Path
 
 from rclpy.node import Node
 
-from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, PolicyParams
-from dexrl_ros import training
+from dexrl_msgs.msg import EpisodeSamples, LearnerProgress, PolicyParams
+from dexrl_ros import fleet, training
 from dexrl_ros.fileio import write_json_atomic
-from dexrl_ros.nodes import common
+from dexrl_ros.nodes import common, fleet_io
 from dexrl_ros.nodes.common import Param
 from dexrl_ros.nodes.convert import policy_to_msg
 
@@ -42,6 +52,14 @@ PARAMS = (
     Param("policy_out", "", "If set, the newest policy is also written to this JSON file (atomically).",
           read_only=True),
     Param("progress_csv", "", "If set, one CSV line per iteration is appended to this file.", read_only=True),
+    Param("samples_topic", "episode_samples", "Finished episodes' transitions (dexrl_msgs/EpisodeSamples) from "
+          "the collectors.", read_only=True),
+    Param("samples_history", 5000, "Depth of the samples reader (transient_local keep-last): room for the "
+          "histories of all hands at once when the learner (re)starts.", 1, 1_000_000, read_only=True),
+    Param("max_episode_bytes", 16_000_000, "Samples messages larger than this are rejected before decoding.",
+          1000, 2**31 - 1, read_only=True),
+    Param("reps_samples", "current", "Samples AC-REPS uses: 'current' -- drawn from the current policy (older "
+          "ones go to LSTD only); 'all' -- every new sample.", choices=training.REPS_SAMPLES, read_only=True),
 )
 
 
@@ -68,17 +86,21 @@ class Learner(Node):
             self.get_logger().info(f"resumed from {ckpt}: iteration {self.session.iteration}, "
                                    f"{self.session.pi.n_samples} samples, {len(self.session.consumed)} episodes")
         else:
-            self.session = training.LearnerSession(cfg, spi, p["run_id"])
+            self.session = training.LearnerSession(cfg, spi, p["run_id"], p["reps_samples"])
         self.ckpt = ckpt
+        self.unsaved = False  # episodes added since the last checkpoint
+        self.rejected = 0
+        self.by_hand = {}  # hand -> episodes used
         self.pub_policy = self.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
         self.pub_progress = self.create_publisher(LearnerProgress, common.TOPIC_PROGRESS, common.QOS_EVENTS)
         self._publish_policy()
         for path in [x for x in p["offline_bags"] if x]:
             self._learn_offline(path)
-        self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_episode, common.QOS_EVENTS)
+        self.sub = self.create_subscription(EpisodeSamples, p["samples_topic"], self._on_samples,
+                                            fleet_io.samples_qos(p["samples_history"]), raw=True)
         self.get_logger().info(
             f"learner up: {self.session.samples_per_iteration} samples per iteration, "
-            f"iteration {self.session.iteration}, checkpoint {ckpt}"
+            f"iteration {self.session.iteration}, checkpoint {ckpt}, episodes from {self.sub.topic_name}"
         )
         self._check_done()
 
@@ -88,36 +110,53 @@ class Learner(Node):
         if self.params["policy_out"]:
             write_json_atomic(self.params["policy_out"], policy.to_dict())
 
-    def _learn(self, path, what):
+    def _learn_offline(self, path):
         from dexrl_ros.bags.reader import Report
 
         report = Report()
         try:
-            for key, trans, _ in training.bag_episodes(path, report):
-                self._add(key, trans)
+            for key, trans, t in training.bag_episodes(path, report):
+                self._add(key, trans, t.policy_ids, fleet.digest(trans, t.policy_ids))
         except Exception as exc:  # unreadable bag: report it, keep learning from the others
-            self.get_logger().error(f"{what}: cannot read {path}: {exc}")
+            self.get_logger().error(f"offline bags: cannot read {path}: {exc}")
         for w in report.warnings:
             self.get_logger().warning(w)
         if report.dropped:
-            self.get_logger().warning(f"{what}: dropped samples: {dict(report.dropped)}")
+            self.get_logger().warning(f"offline bags: dropped samples: {dict(report.dropped)}")
 
-    def _learn_offline(self, path):
-        self._learn(path, "offline bags")
-
-    def _on_episode(self, msg):
+    def _on_samples(self, data):
         if self.session.converged:
             return
-        self._learn(msg.bag_path, f"episode {msg.episode_id}")
+        try:
+            ep = fleet_io.from_bytes(data, self.params["max_episode_bytes"])
+        except fleet.EpisodeSamplesError as exc:
+            self.rejected += 1
+            self.get_logger().error(f"rejected an episode samples message ({self.rejected} so far): {exc}",
+                                    throttle_duration_sec=1.0)
+            return
+        if self._add(ep.key, ep.transitions, ep.policy_ids, fleet.digest(ep.transitions, ep.policy_ids)):
+            self.by_hand[ep.hand] = self.by_hand.get(ep.hand, 0) + 1
         self._check_done()
 
-    def _add(self, key, trans):
+    def _add(self, key, trans, policy_ids=None, digest=None):
+        """Add one episode; True when it was new and used (a repeat is skipped, a bad one logged)."""
         t0 = time.perf_counter()
-        for report, _policy in self.session.add_episode(key, trans):
+        before = len(self.session.consumed)
+        try:
+            done = self.session.add_episode(key, trans, policy_ids, digest)
+        except ValueError as exc:  # non-finite values, wrong shapes, a key conflict: this episode only
+            self.rejected += 1
+            self.get_logger().error(f"episode {key} not used: {exc}")
+            return False
+        added = len(self.session.consumed) > before
+        self.unsaved = self.unsaved or added
+        for report, _policy in done:
             self.session.save(self.ckpt)
+            self.unsaved = False
             self._publish_policy()
             report["time_s"] = time.perf_counter() - t0
             self._progress(report)
+        return added
 
     def _progress(self, r):
         m = LearnerProgress(iteration=r["iteration"], samples=r["n_samples"], average_reward=r["average_reward"],
@@ -138,6 +177,19 @@ class Learner(Node):
                     f.write("iteration,samples,episodes,average_reward,lambda,kl,trace_sigma,time_s,policy_id\n")
                 f.write(f"{r['iteration']},{r['n_samples']},{r['episodes']},{r['average_reward']!r},{r['lam']!r},"
                         f"{r['kl']!r},{r['trace_sigma']!r},{r['time_s']:.4f},{r['policy_id']}\n")
+
+    def close(self):
+        """On a clean shutdown, checkpoint the episodes added since the last iteration too."""
+        if getattr(self, "unsaved", False):
+            try:
+                self.session.save(self.ckpt)
+            except OSError as exc:
+                self.get_logger().error(f"cannot write the checkpoint {self.ckpt}: {exc}")
+        s = getattr(self, "session", None)
+        if s is not None:
+            hands = ", ".join(f"{h} {n}" for h, n in sorted(self.by_hand.items())) or "none live"
+            self.get_logger().info(f"{len(s.consumed)} episodes used ({hands}), {s.skipped} repeats skipped, "
+                                   f"{s.stale_samples} samples of an older policy (LSTD only), {self.rejected} rejected")
 
     def _check_done(self):
         if self.session.converged and self.params["stop_when_converged"]:

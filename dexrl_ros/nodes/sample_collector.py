@@ -7,12 +7,24 @@ message). Only TaskState messages are decoded (episode id, end flags, reward). E
 bag writing live in :mod:`dexrl_ros.bags.recorder` / :mod:`dexrl_ros.bags.writer`.
 
 An empty topic-name parameter disables recording of that topic (task_state cannot be disabled).
+
+Episodes to the learner: once an episode's bag is finished, its transitions -- rebuilt from that
+bag by :func:`dexrl_ros.training.bag_episodes`, exactly what ``dexrl learn`` reads offline -- go
+out as one dexrl_msgs/EpisodeSamples message on ``samples_topic`` (reliable, transient_local,
+keep-last ``samples_history``; see :mod:`dexrl_ros.nodes.fleet_io`), keyed fleet-wide
+``<hand>/<run>/<bag folder>`` (:mod:`dexrl_ros.fleet`). The learner reads no files. After a restart
+into an existing run folder the newest ``republish_on_start`` finished bags are published again,
+so a learner that missed them catches up (it skips the keys it has used).
 """
 
 import sys
 import time
 
 from rclpy.node import Node
+
+from dexrl_msgs.msg import EpisodeSamples
+from dexrl_ros import fleet
+from dexrl_ros.nodes import fleet_io
 
 from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, TOPIC_COMMAND,
                                     TOPIC_EPISODES, TOPIC_FINGERTIPS, TOPIC_JOINT_STATES, TOPIC_POLICY, TOPIC_SAFETY,
@@ -41,6 +53,15 @@ PARAMS = (
           "episode's bag; the sensor frame of step 0 precedes its task state).", low=0, high=10_000_000,
           read_only=True),
     Param("episodes_topic", TOPIC_EPISODES, "Where finished episodes are announced.", read_only=True),
+    Param("samples_topic", "episode_samples", "Where each finished episode's transitions go to the learner "
+          "(dexrl_msgs/EpisodeSamples; a fleet remaps it to /fleet/episode_samples); empty: not published.",
+          read_only=True),
+    Param("hand", "", "This hand's name in the fleet (unique; part of every episode key); empty: the node's "
+          "namespace without the leading slash, or the host name in the root namespace.", read_only=True),
+    Param("samples_history", 1000, "Episodes the samples writer keeps for late or restarted learners "
+          "(transient_local keep-last depth; ~10 kB each at 100 steps).", low=1, high=100_000, read_only=True),
+    Param("republish_on_start", 1000, "After a restart into an existing run folder, publish the samples of its "
+          "newest N finished bags again (0: none).", low=0, high=100_000, read_only=True),
 ) + tuple(
     Param(name, default, f"Topic recorded ({msgtype}); empty: not recorded.", read_only=True)
     for name, (default, msgtype, _) in TOPIC_PARAMS.items()
@@ -84,11 +105,16 @@ class Collector(Node):
             if pname == "task_state_topic":
                 task_topic = topic
         self.run_dir = f"{self.p['output_dir']}/{run}"
+        try:
+            self.hand = fleet.check_hand(self.p["hand"]) if self.p["hand"] else fleet.hand_name(self.get_namespace())
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'hand': {exc}") from None
         self.recorder = EpisodeRecorder(self.run_dir, topics, task_topic, latched_topics=latched,
                                         compress=self.p["compression"],
                                         preroll_max=self.p["preroll_max_messages"],
                                         clock=self._now_ns if self._sim_time() else time.time_ns,
-                                        custom_data={"dexrl.run": run})
+                                        custom_data={"dexrl.run": run, "dexrl.hand": self.hand},
+                                        key_prefix=f"{self.hand}/{run}")
         self.cb_ns = 0
         self.subs = [
             self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
@@ -97,9 +123,19 @@ class Collector(Node):
             for topic, msgtype, is_latched in wanted
         ]
         self.pub = self.create_publisher(EpisodeSummary, self.p["episodes_topic"], QOS_EVENTS)
+        self.pub_samples = None
+        self.samples_ns = 0  # time spent rebuilding and publishing episode samples
+        self.samples_sent = 0
+        if self.p["samples_topic"]:
+            self.pub_samples = self.create_publisher(EpisodeSamples, self.p["samples_topic"],
+                                                     fleet_io.samples_qos(self.p["samples_history"]))
         self._announce_newest_on_disk()
+        self._republish = self._bags_to_republish()
+        if self._republish:
+            self._republish_timer = self.create_timer(0.05, self._on_republish)
         self.get_logger().info(f"recording {len(topics)} topics into {self.run_dir}/ "
-                               f"(episodes cut on {task_topic})")
+                               f"(episodes cut on {task_topic}); hand '{self.hand}'"
+                               + (f", episode samples on {self.pub_samples.topic_name}" if self.pub_samples else ""))
 
     def _sim_time(self):
         try:
@@ -135,7 +171,55 @@ class Collector(Node):
             eid = max(on_disk)
             self._announce(Summary(eid, 0, 0.0, 6, "on disk before this collector started", "", str(on_disk[eid])))
 
+    def _bags_to_republish(self):
+        n = self.p["republish_on_start"]
+        if self.pub_samples is None or not n:
+            return []
+        on_disk = self.recorder.on_disk_at_start
+        return [str(on_disk[eid]) for eid in sorted(on_disk)[-n:]]
+
+    def _on_republish(self):
+        """A few old bags per tick: recording goes on meanwhile."""
+        for _ in range(5):
+            if not self._republish:
+                self._republish_timer.cancel()
+                self.get_logger().info(f"samples of the finished bags on disk published again "
+                                       f"({self.samples_sent} episodes)")
+                return
+            self._publish_samples(self._republish.pop(0))
+
+    def _publish_samples(self, bag_path, key=""):
+        """Rebuild the finished bag's transitions as ``dexrl learn`` does, and publish them."""
+        from dexrl_ros import training
+        from dexrl_ros.bags.reader import Report
+
+        if self.pub_samples is None:
+            return
+        t0 = time.perf_counter_ns()
+        report = Report()
+        try:
+            eps = list(training.bag_episodes(bag_path, report, self.p["task_state_topic"] or "task_state",
+                                             key=key or None))
+        except Exception as exc:
+            self.get_logger().error(f"cannot read back {bag_path} for the learner: {exc}")
+            return
+        for w in report.warnings:
+            self.get_logger().warning(f"{bag_path}: {w}")
+        for k, trans, t in eps:
+            info = t.episodes[0] if t.episodes else None
+            ep = fleet.FleetEpisode(k, self.hand, info.episode_id if info else 0, trans, t.policy_ids,
+                                    info.task_states if info else 0, info.episode_return if info else 0.0,
+                                    info.reason if info else 0, info.reason_text if info else "", str(bag_path))
+            try:
+                self.pub_samples.publish(fleet_io.to_msg(ep, self.get_clock().now().to_msg()))
+                self.samples_sent += 1
+            except Exception as exc:  # context already shut down (SIGTERM)
+                self.get_logger().warning(f"samples of {k} not published: {exc}")
+        self.samples_ns += time.perf_counter_ns() - t0
+
     def _announce(self, s):
+        if s.bag_path and s.steps:
+            self._publish_samples(s.bag_path, s.key)
         m = self._Summary()
         m.header.stamp = self.get_clock().now().to_msg()
         m.episode_id = int(s.episode_id)
@@ -171,7 +255,9 @@ class Collector(Node):
                 f"{n} messages received, {rec.stats['written']} written, {rec.stats['episodes']} episodes; "
                 f"{(self.cb_ns - io_in_callbacks) / n / 1e3:.1f} us/message in callbacks "
                 f"({rec.write_ns / max(1, rec.stats['written']) / 1e3:.1f} us of it in bag writes), "
-                f"{rec.episode_io_ns / eps / 1e6:.1f} ms per episode to open+finish its bag")
+                f"{rec.episode_io_ns / eps / 1e6:.1f} ms per episode to open+finish its bag, "
+                f"{self.samples_ns / max(1, self.samples_sent) / 1e6:.1f} ms to publish its samples "
+                f"({self.samples_sent} published)")
 
 
 def main(args=None):

@@ -9,6 +9,14 @@ settings, give the live learner's policy. Stops when converged (tr(Sigma) below 
 the iteration cap) or when the data is used up. Writes the learner's checkpoint format (and
 optionally the policy as JSON), prints one progress line per iteration, and can publish the
 final policy to a running executor (``--publish``).
+
+A fleet's learner gets its episodes over DDS from several hands, in the order they arrived; its
+checkpoint lists the episode keys in the order it used them. ``--order CHECKPOINT`` replays that
+order over the bags of all hosts (``--bags host1/bags host2/bags ...``): the episodes are matched
+by the fleet key each bag carries, checked against the content digest the learner recorded, and
+learned with the learner's run id and ``reps_samples`` rule -- giving the live learner's policy.
+Without ``--order``, episodes are used in bag order with the run id ``offline``: samples of
+other runs count as drawn from the current policy, as in plain batch learning from a data set.
 """
 
 from __future__ import annotations
@@ -28,7 +36,12 @@ def register(subparsers, guard=lambda f: f):
     p.add_argument("--samples-per-iteration", type=int, default=0, help="0: the section's value")
     p.add_argument("--max-iterations", type=int, default=0, help="iteration cap (0: the section's max_iterations)")
     p.add_argument("--seed", type=int, default=0, help="learner seed (as the learner node's 'seed')")
-    p.add_argument("--run-id", default="offline", help="prefix of the policy ids")
+    p.add_argument("--run-id", default=None, help="prefix of the policy ids (default: offline, or the run id "
+                   "of the --order checkpoint)")
+    p.add_argument("--order", default=None, metavar="CHECKPOINT",
+                   help="replay the episode order of a (fleet) learner's checkpoint over the bags of all hosts")
+    p.add_argument("--reps-samples", default=None, choices=("current", "all"),
+                   help="samples AC-REPS uses (default: current, or the --order checkpoint's rule)")
     p.add_argument("--checkpoint", default="learner_checkpoint.npz", help="checkpoint written after every iteration")
     p.add_argument("--policy-out", default="", help="also write the final policy as JSON here")
     p.add_argument("--task-state-topic", default="task_state", help="(relative names also match namespaced ones)")
@@ -65,30 +78,44 @@ def cmd_learn(args):
     if args.max_iterations:
         cfg["max_iterations"] = args.max_iterations
     spi = args.samples_per_iteration or spi
-    session = training.LearnerSession(cfg, spi, args.run_id)
+    run_id, reps, order, digests = args.run_id or "offline", args.reps_samples or "current", None, {}
+    if args.order:
+        try:
+            ck = training.LearnerSession.load(args.order)
+        except (OSError, training.CheckpointError) as exc:
+            print(f"error: --order: {exc}", file=sys.stderr)
+            return 2
+        order, digests = list(ck.consumed), ck.digests
+        run_id, reps = args.run_id or ck.run_id, args.reps_samples or ck.reps_samples
+    session = training.LearnerSession(cfg, spi, run_id, reps)
     report = Report()
     episodes = samples = 0
     t_start = time.perf_counter()
     read_any = False
     raw = {"tactile_topic": args.tactile_topic, "fingertips_topic": args.fingertips_topic,
            "command_topic": args.command_topic, "dx_desired": args.dx_desired}
-    for path in args.bags:
-        try:
-            # exactly what the live learner feeds (one episode per collector bag; a bag of
-            # several episodes, as ros2 bag record makes, episode by episode)
-            for key, trans, t in training.bag_episodes(path, report, args.task_state_topic, raw):
-                read_any = True
-                episodes += 1 if len(t) else 0
-                samples += len(t)
-                t0 = time.perf_counter()
-                for r, _policy in session.add_episode(key, trans):
-                    session.save(args.checkpoint)
-                    r["time_s"] = time.perf_counter() - t0
-                    print(_line(r), flush=True)
-                if session.converged:
-                    break
-        except BagError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+
+    def found():
+        for path in args.bags:
+            try:
+                yield from training.bag_episodes(path, report, args.task_state_topic, raw)
+            except BagError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+
+    # exactly what the live learner was fed (one episode per collector bag; a bag of several
+    # episodes, as ros2 bag record makes, episode by episode), in bag order or in --order's
+    stream = found() if order is None else _in_order(found(), order, digests)
+    if stream is None:
+        return 1
+    for key, trans, t in stream:
+        read_any = True
+        episodes += 1 if len(t) else 0
+        samples += len(t)
+        t0 = time.perf_counter()
+        for r, _policy in session.add_episode(key, trans, t.policy_ids):
+            session.save(args.checkpoint)
+            r["time_s"] = time.perf_counter() - t0
+            print(_line(r), flush=True)
         if session.converged:
             break
     for w in report.warnings:
@@ -111,6 +138,31 @@ def cmd_learn(args):
     if args.publish:
         return _publish(pol, args.publish_wait)
     return 0
+
+
+def _in_order(episodes, order, digests):
+    """The episodes of ``order`` (keys), in that order, from the bags found; None (after printing
+    what is missing or differs) when the bags cannot reproduce it."""
+    from dexrl_ros import fleet
+
+    by_key = {}
+    for key, trans, t in episodes:
+        by_key.setdefault(key, (trans, t))
+    missing = [k for k in order if k not in by_key]
+    if missing:
+        print(f"error: --order: {len(missing)} of the {len(order)} episodes the learner used are in none of the bags "
+              f"given, e.g. {', '.join(missing[:5])}", file=sys.stderr)
+        return None
+    differ = [k for k in order if k in digests and digests[k] != fleet.digest(by_key[k][0], by_key[k][1].policy_ids)]
+    if differ:
+        print(f"error: --order: {len(differ)} bag(s) differ from what the learner used, e.g. {', '.join(differ[:5])}",
+              file=sys.stderr)
+        return None
+    extra = len(set(by_key) - set(order))
+    if extra:
+        print(f"note: {extra} episode(s) in the bags were not used by the learner (after it stopped, or not "
+              "delivered): left out", file=sys.stderr)
+    return iter([(k, *by_key[k]) for k in order])
 
 
 def _publish(policy, wait_s):
