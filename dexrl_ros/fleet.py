@@ -43,6 +43,9 @@ FLEET_REMAPS = {
     "learner/progress": "/fleet/learner/progress",
     "episode_samples": "/fleet/episode_samples",
 }
+#: names a hand keeps to itself although the nodes use them absolute: each hand's simulated time
+#: is its own (the drivers' lockstep clocks differ)
+HAND_REMAPS = {"/clock": "clock"}
 
 
 class EpisodeSamplesError(ValueError):
@@ -153,14 +156,14 @@ def encode(ep: FleetEpisode) -> dict:
     """The EpisodeSamples fields (except header) of ``ep``: set them with setattr."""
     t = ep.transitions
     n = ep.n
-    s = np.asarray(t["s"], np.float64).reshape(n, -1)
-    a = np.asarray(t["a"], np.float64).reshape(n, -1)
+    s, a = np.asarray(t["s"], np.float64), np.asarray(t["a"], np.float64)
+    s = s.reshape(n, s.shape[1] if s.ndim == 2 else STATE_DIM)
+    a = a.reshape(n, a.shape[1] if a.ndim == 2 else ACTION_DIM)
     ids, counts = policy_runs(ep.policy_ids)
     return {
         "hand": ep.hand, "key": ep.key, "episode_id": int(ep.episode_id), "steps": int(ep.steps),
         "episode_return": float(ep.episode_return), "reason": int(ep.reason), "reason_text": str(ep.reason_text),
-        "bag_path": str(ep.bag_path), "state_dim": int(s.shape[1]) if n else STATE_DIM,
-        "action_dim": int(a.shape[1]) if n else ACTION_DIM, "n": n,
+        "bag_path": str(ep.bag_path), "state_dim": int(s.shape[1]), "action_dim": int(a.shape[1]), "n": n,
         "s": s.ravel(), "a": a.ravel(), "r": np.asarray(t["r"], np.float64).ravel(),
         "s_next": np.asarray(t["s_next"], np.float64).ravel(), "a_next": np.asarray(t["a_next"], np.float64).ravel(),
         "terminal": [bool(x) for x in np.asarray(t["terminal"]).ravel()],

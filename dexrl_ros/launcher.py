@@ -81,7 +81,7 @@ def _resolve(path: str, graph_file: Path) -> Path:
     raise GraphError(f"{graph_file}: params_file '{path}' not found (looked in {', '.join(map(str, candidates))})")
 
 
-def load_graph(path) -> Graph:
+def load_graph(path, hands=None) -> Graph:
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -89,6 +89,12 @@ def load_graph(path) -> Graph:
         raise GraphError(f"cannot read graph file {path}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise GraphError(f"{path}: not valid YAML: {exc}") from None
+    if isinstance(data, dict) and "fleet" in data:  # N hands + one learner (dexrl_ros.fleetlaunch)
+        from dexrl_ros import fleetlaunch
+
+        return fleetlaunch.load_fleet(path, data, hands)
+    if hands is not None:
+        raise GraphError(f"{path}: --hands needs a fleet file (e.g. config/fleet.yaml), not a graph file")
     if not isinstance(data, dict) or not isinstance(data.get("graph"), dict):
         raise GraphError(f"{path}: expected a top-level 'graph:' mapping")
     g = data["graph"]
@@ -211,6 +217,10 @@ def register(subparsers):
     p.add_argument("graph", help="graph file, e.g. config/graph.yaml")
     p.add_argument("--set", action="append", default=[], metavar="NODE:NAME:=VALUE",
                    help="override one parameter of one node, e.g. --set hand_driver:backend:=kinematic")
+    p.add_argument("--hands", type=int, default=None, metavar="N",
+                   help="fleet file: start N hands (namespaces /hand1../handN) and the learner")
+    p.add_argument("--only", default=None, metavar="PARTS",
+                   help="fleet file: start only these parts, e.g. 'learner' or 'hand2' (the rest runs on other hosts)")
     p.set_defaults(func=_cmd_launch)
 
 
@@ -226,11 +236,20 @@ def parse_overrides(items):
 
 def _cmd_launch(args):
     try:
-        graph = load_graph(args.graph)
+        graph = load_graph(args.graph, args.hands)
+        if args.only:
+            from dexrl_ros import fleetlaunch
+
+            graph = fleetlaunch.select(graph, args.only)
         overrides = parse_overrides(args.set)
-        unknown = set(overrides) - {n.name for n in graph.nodes}
+        names = {n.name for n in graph.nodes} | {n.name.split("/", 1)[-1] for n in graph.nodes}
+        unknown = set(overrides) - names
         if unknown:
             raise GraphError(f"--set names node(s) not in the graph: {', '.join(sorted(unknown))}")
+        if any("/" in n.name for n in graph.nodes):  # a fleet: --set policy_executor:... sets every hand's
+            from dexrl_ros import fleetlaunch
+
+            overrides = fleetlaunch.overrides_for(graph, overrides)
     except GraphError as exc:
         print(f"dexrl launch: {exc}", file=sys.stderr)
         return 2

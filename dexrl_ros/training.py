@@ -250,13 +250,27 @@ def bag_episodes(path, report=None, task_state_topic="task_state", raw_topics=No
     bags = find_bags(path, report)
     for bag in bags:
         t = transitions_from_bag(bag, task_state_topic, report=report, raw_topics=raw_topics)
-        k = key if key and len(bags) == 1 else episode_key(bag)
-        parts = t.by_episode()
-        if len(parts) <= 1:
-            yield k, dict(zip(TRANSITION_KEYS, t.arrays())), t
-            continue
-        for eid, part in parts:
-            yield f"{k}#episode={eid}", dict(zip(TRANSITION_KEYS, part.arrays())), part
+        yield from split_episodes(key if key and len(bags) == 1 else episode_key(bag), t)
+
+
+def split_episodes(key, t):
+    """(key, transitions dict, Transitions) per episode of one bag's Transitions ``t``."""
+    parts = t.by_episode()
+    if len(parts) <= 1:
+        yield key, dict(zip(TRANSITION_KEYS, t.arrays())), t
+        return
+    for eid, part in parts:
+        yield f"{key}#episode={eid}", dict(zip(TRANSITION_KEYS, part.arrays())), part
+
+
+def recorded_episodes(bag_path, key, task_states):
+    """What :func:`bag_episodes` reads back from a collector's just-finished episode bag, from the
+    task states the collector decoded while recording it (in the bag's read order): no second
+    read of the bag. Same function, same result (test/fleet/test_fleet_pure.py)."""
+    from dexrl_ros.bags.transitions import transitions_from_task_states
+
+    return list(split_episodes(key, transitions_from_task_states(task_states, str(Path(bag_path)),
+                                                                   complete_only=False)))
 
 
 def learner_settings(learning_yaml=None, section="stabilisation"):

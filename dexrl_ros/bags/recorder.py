@@ -59,6 +59,10 @@ class EpisodeSummary:
     bag_path: str
     message_counts: dict = field(default_factory=dict)
     key: str = ""  # fleet key (with key_prefix), else ""
+    #: the episode's decoded task states in the order a reader of the bag gets them (log time,
+    #: then write order), or None when the bag holds some this recorder could not decode (then
+    #: only reading the bag back gives what offline learning sees)
+    task_states: list | None = None
 
 
 def decode_task_state(data):
@@ -76,6 +80,8 @@ class _Episode:
         self.nonfinite_rewards = 0
         self.last_step = -1
         self.key = ""
+        self.task_states = []  # (log time, write index, decoded TaskState)
+        self.undecodable = 0
 
 
 class EpisodeRecorder:
@@ -147,6 +153,7 @@ class EpisodeRecorder:
             self.stats["undecodable_task_state"] += 1
             if self.episode is not None:
                 self._write(self.task_state_topic, t, data)
+                self.episode.undecodable += 1
             return done
         eid = int(ts.episode_id)
         step = int(ts.step)
@@ -168,6 +175,7 @@ class EpisodeRecorder:
         ep = self.episode
         ep.last_step = max(ep.last_step, step)
         self._write(self.task_state_topic, t, data)
+        ep.task_states.append((t, len(ep.task_states), ts))
         ep.steps += 1
         r = float(ts.reward)
         if math.isfinite(r):
@@ -223,8 +231,9 @@ class EpisodeRecorder:
         self.finished_ids.add(ep.id)
         self.stats["episodes"] += 1
         self.episode_io_ns += time.perf_counter_ns() - t0
+        states = None if ep.undecodable else [m for _, _, m in sorted(ep.task_states, key=lambda x: x[:2])]
         return EpisodeSummary(ep.id, ep.steps, ep.ret, reason, reason_text, ep.policy_id, str(path),
-                              dict(w.counts), ep.key)
+                              dict(w.counts), ep.key, states)
 
     def close(self, reason=REASON_ABORTED, reason_text="aborted: recorder shut down"):
         """Finish the open episode (if any); returns its summary or None."""

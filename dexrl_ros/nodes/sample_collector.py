@@ -188,8 +188,9 @@ class Collector(Node):
                 return
             self._publish_samples(self._republish.pop(0))
 
-    def _publish_samples(self, bag_path, key=""):
-        """Rebuild the finished bag's transitions as ``dexrl learn`` does, and publish them."""
+    def _publish_samples(self, bag_path, key="", task_states=None):
+        """The finished bag's transitions as ``dexrl learn`` reads them, published: from the task
+        states decoded while recording (``task_states``), else read back from the bag."""
         from dexrl_ros import training
         from dexrl_ros.bags.reader import Report
 
@@ -198,11 +199,16 @@ class Collector(Node):
         t0 = time.perf_counter_ns()
         report = Report()
         try:
-            eps = list(training.bag_episodes(bag_path, report, self.p["task_state_topic"] or "task_state",
-                                             key=key or None))
+            if task_states is not None and key:
+                eps = training.recorded_episodes(bag_path, key, task_states)
+            else:
+                eps = list(training.bag_episodes(bag_path, report, self.p["task_state_topic"] or "task_state",
+                                                 key=key or None))
         except Exception as exc:
-            self.get_logger().error(f"cannot read back {bag_path} for the learner: {exc}")
+            self.get_logger().error(f"cannot rebuild the transitions of {bag_path} for the learner: {exc}")
             return
+        for _, _, t in eps:
+            report.warnings.extend(w for w in t.warnings if w not in report.warnings)
         for w in report.warnings:
             self.get_logger().warning(f"{bag_path}: {w}")
         for k, trans, t in eps:
@@ -219,7 +225,7 @@ class Collector(Node):
 
     def _announce(self, s):
         if s.bag_path and s.steps:
-            self._publish_samples(s.bag_path, s.key)
+            self._publish_samples(s.bag_path, s.key, s.task_states)
         m = self._Summary()
         m.header.stamp = self.get_clock().now().to_msg()
         m.episode_id = int(s.episode_id)

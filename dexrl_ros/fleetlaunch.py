@@ -1,0 +1,153 @@
+"""A fleet graph for ``dexrl launch`` / ``dexrl demo``: N hands and one learner from one graph file.
+
+Fleet file format (see config/fleet.yaml)::
+
+    fleet:
+      graph: config/graph.yaml     # one hand's nodes and the learner, with their parameter files
+      hands: 2                     # how many hands (dexrl launch --hands N overrides it)
+      learner: learner             # the graph's node that runs once, in the namespace /fleet
+      hand_namespace: /hand{i}     # {i}: the hand's number, 1..N
+      per_hand:                    # ROS parameters that differ per hand ({i} is replaced)
+        policy_executor: {seed: "{i}", episode_id_file: "bags/hand{i}/policy_executor_episode_id.json"}
+
+Every node of the graph except the learner runs once per hand, in the hand's namespace, named
+``hand<i>/<node>``; the learner runs once in ``/fleet``. Each hand's nodes remap the
+learner-facing topics to the fleet-wide names (:data:`dexrl_ros.fleet.FLEET_REMAPS`):
+``policy`` and ``learner/progress`` come from the learner, ``episode_samples`` goes to it. All
+other topics and services stay inside the hand's namespace (``/clock`` too: each hand's lockstep
+time is its own), so a hand's safety loop never depends on another host. ``select(graph, "learner,hand2")`` keeps only some of them -- the part of the fleet
+that runs on one machine (README: several hosts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from dexrl_ros import fleet
+
+_KEYS = {"graph", "hands", "learner", "hand_namespace", "per_hand"}
+MAX_HANDS = 64
+
+
+def _launcher():
+    from dexrl_ros import launcher
+
+    return launcher
+
+
+def load_fleet(path, data, hands=None):
+    """Graph (see dexrl_ros.launcher) of the fleet file ``path`` (``data``: its parsed YAML)."""
+    L = _launcher()
+    path = Path(path)
+    f = data.get("fleet")
+    if not isinstance(f, dict):
+        raise L.GraphError(f"{path}: expected a top-level 'fleet:' mapping")
+    unknown = set(f) - _KEYS
+    if unknown:
+        raise L.GraphError(f"{path}: unknown key(s) under fleet: {', '.join(sorted(unknown))}")
+    gfile = f.get("graph", "config/graph.yaml")
+    if not isinstance(gfile, str):
+        raise L.GraphError(f"{path}: fleet.graph must be a path, got {gfile!r}")
+    graph = L.load_graph(_find(gfile, path, L))
+    n = f.get("hands", 1) if hands is None else hands
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_HANDS:
+        raise L.GraphError(f"{path}: the number of hands must be an integer in 1..{MAX_HANDS}, got {n!r}")
+    learner = f.get("learner", "learner")
+    if learner not in [s.name for s in graph.nodes]:
+        raise L.GraphError(f"{path}: fleet.learner names {learner!r}, which is not a node of {gfile}")
+    ns_tpl = f.get("hand_namespace", "/hand{i}")
+    if not isinstance(ns_tpl, str) or "{i}" not in ns_tpl or not ns_tpl.startswith("/"):
+        raise L.GraphError(f"{path}: fleet.hand_namespace must start with '/' and contain {{i}}, got {ns_tpl!r}")
+    per_hand = f.get("per_hand") or {}
+    names = {s.name for s in graph.nodes}
+    if not isinstance(per_hand, dict) or not all(isinstance(v, dict) for v in per_hand.values()):
+        raise L.GraphError(f"{path}: fleet.per_hand must map node names to {{parameter: value}} mappings")
+    bad = set(per_hand) - names
+    if bad:
+        raise L.GraphError(f"{path}: fleet.per_hand names node(s) not in {gfile}: {', '.join(sorted(bad))}")
+    return expand(graph, n, learner, ns_tpl, per_hand)
+
+
+def _find(gfile, fleet_file, L):
+    p = Path(gfile)
+    for c in ([p] if p.is_absolute() else [fleet_file.parent / p, fleet_file.parent.parent / p, Path.cwd() / p]):
+        if c.is_file():
+            return c
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        c = Path(get_package_share_directory("dexrl_ros")) / p
+        if c.is_file():
+            return c
+    except Exception:
+        pass
+    raise L.GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found")
+
+
+def _fmt(v, i):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v).replace("{i}", str(i))
+
+
+def hand_namespaces(n, ns_tpl="/hand{i}"):
+    return [ns_tpl.replace("{i}", str(i)) for i in range(1, n + 1)]
+
+
+def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
+    """The fleet Graph: the learner once in /fleet, every other node once per hand."""
+    per_hand = per_hand or {}
+    remaps = [x for k, v in {**fleet.FLEET_REMAPS, **fleet.HAND_REMAPS}.items() for x in ("-r", f"{k}:={v}")]
+    if graph.namespace:
+        raise _launcher().GraphError("a fleet's graph must not set graph.namespace (each hand gets its own)")
+    nodes = []
+    for spec in graph.nodes:
+        if spec.name == learner:
+            nodes.append(dataclasses.replace(spec, ros_args=["-r", f"__ns:={fleet.FLEET_NAMESPACE}"] + list(spec.ros_args)))
+    for i, ns in enumerate(hand_namespaces(n, ns_tpl), start=1):
+        hand = fleet.hand_name(ns)
+        for spec in graph.nodes:
+            if spec.name == learner:
+                continue
+            params = [x for k, v in (per_hand.get(spec.name) or {}).items() for x in ("-p", f"{k}:={_fmt(v, i)}")]
+            nodes.append(dataclasses.replace(spec, name=f"{hand}/{spec.name}",
+                                             ros_args=["-r", f"__ns:={ns}"] + remaps + list(spec.ros_args) + params))
+    return dataclasses.replace(graph, nodes=nodes)
+
+
+def parts(graph):
+    """{part name: [node names]}: 'learner' and one entry per hand."""
+    out = {}
+    for s in graph.nodes:
+        part = s.name.split("/", 1)[0] if "/" in s.name else "learner"
+        out.setdefault(part, []).append(s.name)
+    return out
+
+
+def select(graph, only: str):
+    """Keep the parts named in ``only`` (comma-separated: 'learner', 'hand2', ...). Without the
+    learner the graph has no ``until``: it runs until interrupted."""
+    L = _launcher()
+    want = [x.strip() for x in only.split(",") if x.strip()]
+    have = parts(graph)
+    bad = [w for w in want if w not in have]
+    if bad or not want:
+        raise L.GraphError(f"--only {only!r}: no part(s) {', '.join(bad) or '(none given)'}; the fleet has "
+                           f"{', '.join(have)}")
+    keep = {name for w in want for name in have[w]}
+    nodes = [s for s in graph.nodes if s.name in keep]
+    until = graph.until if graph.until in keep else None
+    return dataclasses.replace(graph, nodes=nodes, until=until)
+
+
+def overrides_for(graph, per_node: dict) -> dict:
+    """Spread overrides given per base node name (``policy_executor``) to every copy of that
+    node (``hand1/policy_executor``, ...); names of single nodes pass through."""
+    out = {}
+    for name in [s.name for s in graph.nodes]:
+        base = name.split("/", 1)[1] if "/" in name else name
+        vals = list(per_node.get(base, ())) + (list(per_node.get(name, ())) if name != base else [])
+        if vals:
+            out[name] = vals
+    return out

@@ -1,0 +1,85 @@
+"""config/fleet.yaml -> the node list `dexrl launch --hands N` starts: one learner in /fleet,
+every other node once per hand in /hand<i> with the learner-facing topics remapped, per-hand
+files; --only keeps a part (one host's share); malformed fleet files are named."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from dexrl_ros import fleetlaunch, launcher
+from dexrl_ros.cli import main as dexrl
+
+ROOT = Path(__file__).resolve().parents[2]
+FLEET = ROOT / "config" / "fleet.yaml"
+
+
+def _args(spec):
+    return spec.command("")[1:]
+
+
+def test_fleet_file_expands_to_hands_and_one_learner():
+    g = launcher.load_graph(FLEET, hands=3)
+    names = [n.name for n in g.nodes]
+    assert names.count("learner") == 1 and g.until == "learner"
+    assert len(names) == 1 + 3 * 4
+    assert {n.split("/")[0] for n in names if "/" in n} == {"hand1", "hand2", "hand3"}
+    learner = next(n for n in g.nodes if n.name == "learner")
+    assert "__ns:=/fleet" in _args(learner)
+    ex2 = next(n for n in g.nodes if n.name == "hand2/policy_executor")
+    a = _args(ex2)
+    for rule in ("__ns:=/hand2", "policy:=/fleet/policy", "learner/progress:=/fleet/learner/progress",
+                 "episode_samples:=/fleet/episode_samples", "/clock:=clock"):
+        assert rule in a, rule
+    assert "episode_id_file:=bags/hand2/policy_executor_episode_id.json" in a and "seed:=2" in a
+    col3 = next(n for n in g.nodes if n.name == "hand3/sample_collector")
+    assert "output_dir:=bags/hand3" in _args(col3)
+    # files of different hands never coincide on one machine
+    files = [x for n in g.nodes for x in _args(n) if x.startswith(("episode_id_file:=", "output_dir:="))]
+    assert len(files) == len(set(files)) == 6
+
+
+def test_only_selects_one_hosts_part():
+    g = launcher.load_graph(FLEET, hands=3)
+    h2 = fleetlaunch.select(g, "hand2")
+    assert [n.name for n in h2.nodes] == [f"hand2/{x}" for x in
+                                         ("hand_driver", "safety_monitor", "sample_collector", "policy_executor")]
+    assert h2.until is None  # no learner here: runs until interrupted
+    ln = fleetlaunch.select(g, "learner")
+    assert [n.name for n in ln.nodes] == ["learner"] and ln.until == "learner"
+    with pytest.raises(launcher.GraphError, match="no part"):
+        fleetlaunch.select(g, "hand9")
+
+
+def test_overrides_spread_to_every_hand():
+    g = launcher.load_graph(FLEET, hands=2)
+    o = fleetlaunch.overrides_for(g, {"hand_driver": ["-p", "backend:=kinematic"],
+                                      "hand2/hand_driver": ["-p", "seed:=9"], "learner": ["-p", "seed:=1"]})
+    assert o["hand1/hand_driver"] == ["-p", "backend:=kinematic"]
+    assert o["hand2/hand_driver"] == ["-p", "backend:=kinematic", "-p", "seed:=9"]
+    assert o["learner"] == ["-p", "seed:=1"]
+
+
+@pytest.mark.parametrize("fields, text", [
+    ({"hands": 0}, "integer in 1..64"),
+    ({"hands": 2, "colour": "red"}, "unknown key(s) under fleet: colour"),
+    ({"learner": "teacher"}, "fleet.learner names 'teacher'"),
+    ({"hand_namespace": "hand"}, "must start with '/' and contain {i}"),
+    ({"per_hand": {"gripper": {"a": 1}}}, "per_hand names node(s) not in"),
+    ({"graph": "nowhere.yaml"}, "fleet.graph 'nowhere.yaml' not found"),
+])
+def test_malformed_fleet_files_are_named(tmp_path, fields, text):
+    f = tmp_path / "f.yaml"
+    f.write_text(yaml.safe_dump({"fleet": {"graph": str(ROOT / "config" / "graph.yaml"), **fields}}))
+    with pytest.raises(launcher.GraphError) as exc:
+        launcher.load_graph(f)
+    assert text in str(exc.value)
+
+
+def test_cli_refuses_hands_with_a_plain_graph_and_unknown_parts(capsys):
+    assert dexrl(["launch", str(ROOT / "config" / "graph.yaml"), "--hands", "2"]) == 2
+    assert "--hands needs a fleet file" in capsys.readouterr().err
+    assert dexrl(["launch", str(FLEET), "--only", "hand7"]) == 2
+    assert "no part(s) hand7" in capsys.readouterr().err
+    assert dexrl(["launch", str(FLEET), "--set", "gripper:x:=1"]) == 2
+    assert "--set names node(s) not in the graph: gripper" in capsys.readouterr().err

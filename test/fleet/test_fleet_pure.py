@@ -1,0 +1,267 @@
+"""The fleet's pure pieces: the EpisodeSamples converter (sizes checked before anything is
+built), the collector's in-memory transitions = what offline learning reads back from its bag,
+the learner's rule for stale samples (LSTD only), and `dexrl learn --order`."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from dexrl_msgs.msg import EpisodeSamples, TaskState
+from dexrl_ros import fleet, training
+from dexrl_ros.bags.recorder import EpisodeRecorder
+from dexrl_ros.cli import main as dexrl
+from dexrl_ros.nodes import fleet_io
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "bags"))
+import synth  # noqa: E402
+from test_learn import SMALL  # noqa: E402
+
+
+def _episode(n=5, key="hand1/run/episode_000001", pids=None, seed=0):
+    rng = np.random.default_rng(seed)
+    t = {"s": rng.random((n, 3)), "a": rng.normal(size=(n, 2)) * 0.05, "r": -rng.random(n),
+         "s_next": rng.random((n, 3)), "a_next": rng.normal(size=(n, 2)) * 0.05,
+         "terminal": np.arange(n) == n - 1}
+    pids = np.array(pids if pids is not None else ["run/it0"] * n, dtype=object)
+    return fleet.FleetEpisode(key, key.split("/")[0], 1, t, pids, n + 1, float(t["r"].sum()), 1, "over_pressure",
+                              "/data/bags/hand1/run/episode_000001")
+
+
+def _msg(ep):
+    return fleet_io.to_msg(ep)
+
+
+# -- the converter ------------------------------------------------------------------------------
+def test_round_trip_through_cdr_is_exact():
+    ep = _episode(7, pids=["run/it0"] * 3 + ["run/it1"] * 4)
+    data = serialize_message(_msg(ep))
+    back = fleet_io.from_bytes(data, 10**6)
+    assert (back.key, back.hand, back.episode_id, back.steps, back.reason_text) == \
+        (ep.key, ep.hand, 1, 8, "over_pressure")
+    for k in fleet.TRANSITION_KEYS:
+        assert np.array_equal(back.transitions[k], ep.transitions[k]), k
+    assert list(back.policy_ids) == list(ep.policy_ids)
+    m = deserialize_message(data, EpisodeSamples)
+    assert list(m.policy_ids) == ["run/it0", "run/it1"] and list(m.policy_counts) == [3, 4]
+    assert fleet.digest(back.transitions, back.policy_ids) == fleet.digest(ep.transitions, ep.policy_ids)
+
+
+def test_empty_episode_round_trips():
+    back = fleet.decode(_msg(_episode(0)))
+    assert back.n == 0 and back.transitions["s"].shape == (0, 3)
+
+
+@pytest.mark.parametrize("field, value, text", [
+    ("n", 6, "s: 15 values, expected 18"),
+    ("n", fleet.MAX_SAMPLES + 1, "more than"),
+    ("state_dim", 4, "state_dim/action_dim 4/2"),
+    ("r", [0.0] * 4, "r: 4 values, expected 5"),
+    ("terminal", [False] * 6, "terminal: 6 values, expected 5"),
+    ("policy_counts", [4], "policy_counts sum to 4, not n = 5"),
+    ("policy_ids", ["a", "b"], "policy_ids has 2 entries but policy_counts 1"),
+    ("key", "hand2/run/episode_000001", "does not start with its hand 'hand1'"),
+    ("key", "", "key: empty"),
+    ("hand", "bad name", "hand: hand name 'bad name'"),
+    ("reason_text", "x" * 600, "reason_text: 600 characters"),
+])
+def test_decode_rejects_malformed_messages_naming_the_field(field, value, text):
+    m = _msg(_episode(5))
+    setattr(m, field, value)
+    with pytest.raises(fleet.EpisodeSamplesError) as exc:
+        fleet.decode(deserialize_message(serialize_message(m), EpisodeSamples))
+    assert text in str(exc.value)
+
+
+def test_size_is_checked_before_decoding():
+    data = serialize_message(_msg(_episode(50)))
+    with pytest.raises(fleet.EpisodeSamplesError, match=f"message of {len(data)} bytes, more than max_episode_bytes 1000"):
+        fleet_io.from_bytes(data, 1000)
+    with pytest.raises(fleet.EpisodeSamplesError, match="not a decodable EpisodeSamples"):
+        fleet_io.from_bytes(b"\x00\x01\x00\x00garbage", 10**6)
+
+
+def test_names_and_keys():
+    assert fleet.hand_name("/hand1") == "hand1"
+    assert fleet.hand_name("/lab/hand3") == "lab.hand3"
+    assert fleet.hand_name("/", fallback="hostA") == "hostA"
+    assert fleet.episode_key("hand2", "episodes", "episode_000004_r1") == "hand2/episodes/episode_000004_r1"
+    with pytest.raises(ValueError):
+        fleet.episode_key("-x", "r", "b")
+    assert fleet.policy_iteration("run/it12") == 12 and fleet.policy_iteration("x") is None
+
+
+# -- collector: in-memory = read back from the bag -------------------------------------------------
+def _odd_messages():
+    """Episodes of every kind, plus hostile ordering: a duplicate step, steps recorded out of
+    order, a log clock that jumps back, a policy change mid-episode, an aborted episode."""
+    msgs = synth.run_messages([(1, 12, "truncated"), (2, 9, "terminal"), (3, 7, None), (4, 10, "truncated")])
+    out = []
+    for topic, t, data in msgs:
+        if topic == "/task_state":
+            m = deserialize_message(data, TaskState)
+            if m.episode_id == 4 and m.step >= 5:
+                m.policy_id = "it1"  # the executor switched policy mid-episode
+                data = serialize_message(m)
+            if m.episode_id == 1 and m.step == 4:
+                out.append((topic, t, data))  # duplicate step
+            if m.episode_id == 2 and m.step == 3:
+                t -= 50_000_000  # log clock jumps back
+        out.append((topic, t, data))
+    # episode 1: steps 6 and 7 recorded in swapped order
+    i6 = next(i for i, (tp, _, d) in enumerate(out) if tp == "/task_state"
+              and deserialize_message(d, TaskState).episode_id == 1 and deserialize_message(d, TaskState).step == 6)
+    i7 = next(i for i, (tp, _, d) in enumerate(out) if tp == "/task_state"
+              and deserialize_message(d, TaskState).episode_id == 1 and deserialize_message(d, TaskState).step == 7)
+    out[i6], out[i7] = (out[i7][0], out[i6][1], out[i7][2]), (out[i6][0], out[i7][1], out[i6][2])
+    return out
+
+
+def test_collector_in_memory_transitions_equal_the_bag_read_back(tmp_path):
+    rec = EpisodeRecorder(tmp_path / "run", synth.TOPICS, "/task_state", latched_topics=("/policy",),
+                          key_prefix="hand7/run")
+    summaries = []
+    for topic, t, data in _odd_messages():
+        summaries += rec.on_message(topic, data, t)
+    assert rec.close() is None
+    assert [s.episode_id for s in summaries] == [1, 2, 3, 4]
+    assert summaries[2].reason_text.startswith("aborted")
+    for s in summaries:
+        assert s.key == f"hand7/run/{Path(s.bag_path).name}" and s.task_states is not None
+        live = training.recorded_episodes(s.bag_path, s.key, s.task_states)
+        back = list(training.bag_episodes(s.bag_path))  # what dexrl learn reads, key from the bag
+        assert [k for k, _, _ in back] == [k for k, _, _ in live] == [s.key]
+        for (_, t1, x1), (_, t2, x2) in zip(live, back):
+            for k in training.TRANSITION_KEYS:
+                assert np.array_equal(t1[k], t2[k]), (s.episode_id, k)
+            assert list(x1.policy_ids) == list(x2.policy_ids)
+            assert x1.dropped == x2.dropped
+    ep4 = training.recorded_episodes(summaries[3].bag_path, summaries[3].key, summaries[3].task_states)[0][2]
+    assert set(ep4.policy_ids) == {"it0", "it1"}
+
+
+def test_undecodable_task_state_means_read_back(tmp_path):
+    rec = EpisodeRecorder(tmp_path / "run", synth.TOPICS, "/task_state", key_prefix="h/run")
+    done, n_ts = [], 0
+    for topic, t, data in synth.episode_messages(1, 6, "truncated"):
+        done += rec.on_message(topic, data, t)
+        n_ts += topic == "/task_state"
+        if topic == "/task_state" and n_ts == 2:
+            done += rec.on_message(topic, b"\x00\x01\x00\x00\xff", t + 1)  # kept in the bag, not decodable
+    (s,) = done
+    assert s.task_states is None and rec.stats["undecodable_task_state"] == 1
+
+
+# -- learner: stale samples go to LSTD only ------------------------------------------------------
+def _cfg():
+    import yaml
+
+    return yaml.safe_load(SMALL)["stabilisation"]["learner"]
+
+
+def test_stale_samples_join_lstd_only():
+    cur = training.LearnerSession(_cfg(), 1000, "run")
+    ref = training.LearnerSession(_cfg(), 1000, "run", reps_samples="all")
+    e1 = _episode(30, "h/r/e1", seed=1)
+    for s in (cur, ref):
+        s.add_episode(e1.key, e1.transitions, e1.policy_ids)
+    assert cur.pi.n_pending == ref.pi.n_pending == 30
+    e2 = _episode(20, "h/r/e2", pids=["run/it0"] * 10 + ["run/it9"] * 5 + ["other/it0"] * 5, seed=2)
+    for s in (cur, ref):
+        s.add_episode(e2.key, e2.transitions, e2.policy_ids)
+    # LSTD saw all 50 samples in both; AC-REPS's batch lacks the 5 of another policy of this run
+    assert cur.pi.n_samples == ref.pi.n_samples == 50
+    assert cur.pi.n_pending == 45 and ref.pi.n_pending == 50 and cur.stale_samples == 5
+    np.testing.assert_allclose(cur.pi.accumulator.A_train + cur.pi.accumulator.A_test,
+                               ref.pi.accumulator.A_train + ref.pi.accumulator.A_test, rtol=1e-12, atol=1e-12)
+    # iterating: after an iteration, samples of it0 are stale
+    cur = training.LearnerSession(_cfg(), 40, "run")
+    cur.add_episode(e1.key, e1.transitions, e1.policy_ids)
+    cur.add_episode(e2.key, e2.transitions, e2.policy_ids)
+    assert cur.iteration == 1 and cur.stale_samples == 5  # 45 >= 40: iterated
+    e3 = _episode(40, "h/r/e3", seed=3)
+    cur.add_episode(e3.key, e3.transitions, e3.policy_ids)
+    assert cur.iteration == 1 and cur.pi.n_pending == 0 and cur.stale_samples == 45
+    e4 = _episode(40, "h/r/e4", pids=["run/it1"] * 40, seed=4)
+    assert cur.add_episode(e4.key, e4.transitions, e4.policy_ids) and cur.iteration == 2
+
+
+def test_repeated_key_is_skipped_and_a_conflict_is_named(tmp_path):
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    e = _episode(10, "hand1/r/e1")
+    d = fleet.digest(e.transitions, e.policy_ids)
+    s.add_episode(e.key, e.transitions, e.policy_ids, d)
+    assert s.add_episode(e.key, e.transitions, e.policy_ids, d) == [] and s.skipped == 1
+    other = _episode(10, "hand1/r/e1", seed=5)
+    with pytest.raises(training.EpisodeConflict, match="hand1/r/e1 arrived again with other content"):
+        s.add_episode(other.key, other.transitions, other.policy_ids, fleet.digest(other.transitions, other.policy_ids))
+    s.save(tmp_path / "ck.npz")
+    back = training.LearnerSession.load(tmp_path / "ck.npz")
+    assert back.digests == {e.key: d} and back.reps_samples == "current" and back.consumed == [e.key]
+    assert training.read_order(tmp_path / "ck.npz") == ([e.key], "run")
+
+
+# -- dexrl learn --order ------------------------------------------------------------------------
+def _two_hand_bags(tmp_path):
+    """Two 'hosts', each a collector run folder of its own hand."""
+    keys = []
+    for h, eps in (("hand1", [(1, 25, "truncated"), (2, 20, "terminal"), (3, 25, "truncated")]),
+                   ("hand2", [(1, 22, "truncated"), (2, 25, "truncated")])):
+        rec = EpisodeRecorder(tmp_path / h / "episodes", synth.TOPICS, "/task_state", latched_topics=("/policy",),
+                              key_prefix=f"{h}/episodes")
+        for topic, t, data in synth.run_messages(eps, policy_id="run/it0"):
+            keys += [s.key for s in rec.on_message(topic, data, t)]
+        rec.close()
+    return keys
+
+
+def test_order_replays_the_learners_episode_order(tmp_path, capsys):
+    keys = _two_hand_bags(tmp_path)
+    cfg = tmp_path / "learning.yaml"
+    cfg.write_text(SMALL)
+    # a 'live' learner that got the episodes interleaved across the hands
+    order = [keys[3], keys[0], keys[4], keys[1], keys[2]]
+    live = training.LearnerSession(json.loads(json.dumps(_cfg())), 40, "run")
+    by_key = {k: (tr, t) for k, tr, t in list(training.bag_episodes(tmp_path / "hand1"))
+              + list(training.bag_episodes(tmp_path / "hand2"))}
+    for k in order:
+        tr, t = by_key[k]
+        live.add_episode(k, tr, t.policy_ids, fleet.digest(tr, t.policy_ids))
+    live.save(tmp_path / "live.npz")
+    assert live.iteration >= 1
+    code = dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+                  "--order", str(tmp_path / "live.npz"), "--checkpoint", str(tmp_path / "off.npz"),
+                  "--policy-out", str(tmp_path / "off.json")])
+    assert code == 0, capsys.readouterr().err
+    off = training.LearnerSession.load(tmp_path / "off.npz")
+    assert off.consumed == order and off.iteration == live.iteration
+    np.testing.assert_allclose(off.policy.theta_mu, live.policy.theta_mu, rtol=0, atol=1e-12)
+    assert off.policy.policy_id == live.policy.policy_id  # the learner's run id
+    # bag order differs from the learner's: without --order the policy is another
+    dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+           "--run-id", "run", "--checkpoint", str(tmp_path / "plain.npz")])
+    plain = training.LearnerSession.load(tmp_path / "plain.npz")
+    assert plain.consumed != order
+
+
+def test_order_names_missing_and_changed_bags(tmp_path, capsys):
+    keys = _two_hand_bags(tmp_path)
+    cfg = tmp_path / "learning.yaml"
+    cfg.write_text(SMALL)
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    for k, tr, t in training.bag_episodes(tmp_path / "hand1"):
+        s.add_episode(k, tr, t.policy_ids, fleet.digest(tr, t.policy_ids) if k != keys[1] else "0" * 16)
+    for k, tr, t in training.bag_episodes(tmp_path / "hand2"):
+        s.add_episode(k, tr, t.policy_ids)
+    s.save(tmp_path / "ck.npz")
+    assert dexrl(["learn", "--bags", str(tmp_path / "hand1"), "--config", str(cfg), "--order",
+                  str(tmp_path / "ck.npz"), "--checkpoint", str(tmp_path / "o.npz")]) == 1
+    err = capsys.readouterr().err
+    assert "2 of the 5 episodes the learner used are in none of the bags" in err and keys[3] in err
+    assert dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+                  "--order", str(tmp_path / "ck.npz"), "--checkpoint", str(tmp_path / "o.npz")]) == 1
+    assert f"1 bag(s) differ from what the learner used, e.g. {keys[1]}" in capsys.readouterr().err
