@@ -13,6 +13,7 @@
     stop_when_converged: true
     policy_out: bags/policy.json
     progress_csv: bags/progress.csv
+    episodes_csv: ""             # one CSV line per episode used (key, hand, samples, current ones) ("" = off)
     samples_topic: episode_samples  # EpisodeSamples from the collectors (a fleet: /fleet/episode_samples)
     samples_history: 5000        # reader depth: the histories of all hands at once on a (re)start
     max_episode_bytes: 16000000  # larger samples messages are rejected before decoding

@@ -52,6 +52,8 @@ PARAMS = (
     Param("policy_out", "", "If set, the newest policy is also written to this JSON file (atomically).",
           read_only=True),
     Param("progress_csv", "", "If set, one CSV line per iteration is appended to this file.", read_only=True),
+    Param("episodes_csv", "", "If set, one CSV line per episode used (time, key, hand, samples, of which drawn "
+          "from the current policy, iteration) is appended to this file.", read_only=True),
     Param("samples_topic", "episode_samples", "Finished episodes' transitions (dexrl_msgs/EpisodeSamples) from "
           "the collectors.", read_only=True),
     Param("samples_history", 5000, "Depth of the samples reader (transient_local keep-last): room for the "
@@ -134,9 +136,20 @@ class Learner(Node):
             self.get_logger().error(f"rejected an episode samples message ({self.rejected} so far): {exc}",
                                     throttle_duration_sec=1.0)
             return
+        stale0, iteration = self.session.stale_samples, self.session.iteration
         if self._add(ep.key, ep.transitions, ep.policy_ids, fleet.digest(ep.transitions, ep.policy_ids)):
             self.by_hand[ep.hand] = self.by_hand.get(ep.hand, 0) + 1
+            if self.params["episodes_csv"]:
+                self._episode_line(ep, ep.n - (self.session.stale_samples - stale0), iteration)
         self._check_done()
+
+    def _episode_line(self, ep, current, iteration):
+        path = Path(self.params["episodes_csv"])
+        new = not path.exists()
+        with open(path, "a") as f:
+            if new:
+                f.write("time,key,hand,samples,current_samples,iteration\n")
+            f.write(f"{time.time():.3f},{ep.key},{ep.hand},{ep.n},{current},{iteration}\n")
 
     def _add(self, key, trans, policy_ids=None, digest=None):
         """Add one episode; True when it was new and used (a repeat is skipped, a bad one logged)."""
