@@ -17,4 +17,6 @@
     samples_topic: episode_samples  # EpisodeSamples from the collectors (a fleet: /fleet/episode_samples)
     samples_history: 5000        # reader depth: the histories of all hands at once on a (re)start
     max_episode_bytes: 16000000  # larger samples messages are rejected before decoding
+    blas_threads: 1              # BLAS threads while adding episodes (more only spin between episodes)
+    iterate_threads: 0           # BLAS threads for an iteration's solves (0 = one per core)
     reps_samples: current        # AC-REPS on samples of the current policy only (older: LSTD only) | all

@@ -7,6 +7,10 @@ iteration), prints the nodes' progress, and when the learner has converged leave
 output folder: the episode bags, the learner checkpoint, the final policy (policy.json), the
 progress table (progress.csv), the learning curve (learning_curve.png, Fig 4.7) and the policy
 field (policy_field.png, Fig 4.6).
+
+``--hands N`` (N > 1) runs the fleet of config/fleet.yaml instead: N hands in /hand1../handN and
+one learner in /fleet learning from all of them over DDS (each hand's bags in
+``<out>/hand<i>/episodes/``).
 """
 
 import sys
@@ -24,25 +28,50 @@ def register(subparsers):
     p.add_argument("--max-iterations", type=int, default=0, help="iteration cap (0: the config's)")
     p.add_argument("--samples-per-iteration", type=int, default=0, help="(0: the config's 2000)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hands", type=int, default=1, help="hands learning together (a fleet, config/fleet.yaml)")
     p.set_defaults(func=run)
 
 
-def _graph_file(arg):
+def _graph_file(arg, name="graph.yaml"):
     if arg:
         return Path(arg)
-    here = Path(__file__).resolve().parent.parent / "config" / "graph.yaml"
+    here = Path(__file__).resolve().parent.parent / "config" / name
     if here.is_file():
         return here
     from ament_index_python.packages import get_package_share_directory
 
-    return Path(get_package_share_directory("dexrl_ros")) / "config" / "graph.yaml"
+    return Path(get_package_share_directory("dexrl_ros")) / "config" / name
+
+
+def _fleet_overrides(graph, out, args, overrides):
+    """Per-hand files under ``out/hand<i>/`` and per-hand seeds, on top of the one-hand overrides."""
+    from dexrl_ros import fleetlaunch
+
+    per = fleetlaunch.overrides_for(graph, overrides)
+    for name in per:
+        if "/" not in name:
+            continue
+        hand, node = name.split("/", 1)
+        i = int(hand.removeprefix("hand"))
+        extra = {"hand_driver": [f"seed:={args.seed * 100 + i}"],
+                 "sample_collector": [f"output_dir:={out / hand}"],
+                 "policy_executor": [f"seed:={args.seed * 100 + i}", f"reset_seed:={i * 100000 + args.seed}",
+                                     f"episode_id_file:={out / hand / 'policy_executor_episode_id.json'}"]}
+        per[name] = per[name] + [x for kv in extra.get(node, []) for x in ("-p", kv)]
+    return per
 
 
 def run(args):
     out = Path(args.out or f"bags/demo_{time.strftime('%Y%m%d_%H%M%S', time.gmtime())}").resolve()
     out.mkdir(parents=True, exist_ok=True)
+    if not 1 <= args.hands <= 64:
+        print("dexrl demo: --hands must be 1..64", file=sys.stderr)
+        return 2
     try:
-        graph = launcher.load_graph(_graph_file(args.graph))
+        if args.hands > 1:
+            graph = launcher.load_graph(_graph_file(args.graph, "fleet.yaml"), args.hands)
+        else:
+            graph = launcher.load_graph(_graph_file(args.graph))
     except launcher.GraphError as exc:
         print(f"dexrl demo: {exc}", file=sys.stderr)
         return 2
@@ -61,8 +90,11 @@ def run(args):
         "policy_executor": executor,
     }
     overrides = {node: [x for kv in vals for x in ("-p", kv)] for node, vals in overrides.items()}
+    if args.hands > 1:
+        overrides = _fleet_overrides(graph, out, args, overrides)
     (out / "progress.csv").unlink(missing_ok=True)
-    print(f"dexrl demo: learning the stabilisation task on the {args.backend} hand; output in {out}", flush=True)
+    hands = f"{args.hands} {args.backend} hands" if args.hands > 1 else f"{args.backend} hand"
+    print(f"dexrl demo: learning the stabilisation task on the {hands}; output in {out}", flush=True)
     t0 = time.monotonic()
     code = launcher.Launcher(graph, overrides).run()
     elapsed = time.monotonic() - t0
@@ -74,9 +106,9 @@ def run(args):
         return 1
     p = plots.read_progress(out / "progress.csv")
     plots.learning_curve(out / "progress.csv", out / "learning_curve.png",
-                         title=f"Learning curve, {args.backend} hand (cf. thesis Fig 4.7)")
+                         title=f"Learning curve, {hands} (cf. thesis Fig 4.7)")
     plots.policy_field(out / "policy.json", out / "policy_field.png")
-    n_ep = len(list((out / "episodes").glob("episode_*")))
+    n_ep = len(list(out.glob("episodes/episode_*"))) + len(list(out.glob("hand*/episodes/episode_*")))
     print(f"dexrl demo: done in {elapsed:.0f} s: {int(p['iteration'][-1])} iterations, {int(p['samples'][-1])} samples, "
           f"{n_ep} episode bags; average reward {p['average_reward'][0]:.3f} (first batch) -> "
           f"{p['average_reward'][-1]:.3f} (last), tr(Sigma) {p['trace_sigma'][-1]:.2e}")

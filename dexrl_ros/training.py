@@ -24,6 +24,7 @@ random state) plus the keys of the episodes used and the samples not yet iterate
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 from pathlib import Path
@@ -65,6 +66,7 @@ class LearnerSession:
         self.digests: dict[str, str] = {}  # key -> content digest, where the caller gave one
         self.skipped = 0
         self.stale_samples = 0  # samples of an older policy: LSTD only
+        self.around_iterate = contextlib.nullcontext  # e.g. more BLAS threads for the solves
         self._name_policy(self.pi.policy)
 
     # -- state ---------------------------------------------------------------------------------
@@ -129,7 +131,8 @@ class LearnerSession:
             self.digests[key] = str(digest)
         if self.converged or self.pi.n_pending < self.samples_per_iteration:
             return []
-        report, policy = self.pi.iterate()
+        with self.around_iterate():
+            report, policy = self.pi.iterate()
         self._name_policy(policy)
         report["policy_id"] = policy.policy_id
         report["episodes"] = len(self.consumed)
@@ -188,6 +191,7 @@ class LearnerSession:
                 raise CheckpointError(f"{path}: reps_samples {self.reps_samples!r} is not one of {REPS_SAMPLES}")
             self.digests = {str(k): str(v) for k, v in dict(meta.get("digests", {})).items()}
             self.stale_samples = int(meta.get("stale_samples", 0))
+            self.around_iterate = contextlib.nullcontext
             self.skipped = 0
             self._name_policy(self.pi.policy)
         except CheckpointError:

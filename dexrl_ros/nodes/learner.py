@@ -30,7 +30,7 @@ from pathlib import Path
 from rclpy.node import Node
 
 from dexrl_msgs.msg import EpisodeSamples, LearnerProgress, PolicyParams
-from dexrl_ros import fleet, training
+from dexrl_ros import blas, fleet, training
 from dexrl_ros.fileio import write_json_atomic
 from dexrl_ros.nodes import common, fleet_io
 from dexrl_ros.nodes.common import Param
@@ -60,6 +60,10 @@ PARAMS = (
           "histories of all hands at once when the learner (re)starts.", 1, 1_000_000, read_only=True),
     Param("max_episode_bytes", 16_000_000, "Samples messages larger than this are rejected before decoding.",
           1000, 2**31 - 1, read_only=True),
+    Param("blas_threads", 1, "BLAS threads while episodes are added (more only spin: docs/graph.md 'Fleet'); "
+          "0: the library's default.", 0, 256, read_only=True),
+    Param("iterate_threads", 0, "BLAS threads for an iteration's solves; 0: the library's default (one per core).",
+          0, 256, read_only=True),
     Param("reps_samples", "current", "Samples AC-REPS uses: 'current' -- drawn from the current policy (older "
           "ones go to LSTD only); 'all' -- every new sample.", choices=training.REPS_SAMPLES, read_only=True),
 )
@@ -89,6 +93,7 @@ class Learner(Node):
                                    f"{self.session.pi.n_samples} samples, {len(self.session.consumed)} episodes")
         else:
             self.session = training.LearnerSession(cfg, spi, p["run_id"], p["reps_samples"])
+        self.session.around_iterate = blas.setup(p["blas_threads"], p["iterate_threads"])
         self.ckpt = ckpt
         self.unsaved = False  # episodes added since the last checkpoint
         self.rejected = 0

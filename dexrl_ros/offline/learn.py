@@ -50,6 +50,10 @@ def register(subparsers, guard=lambda f: f):
     p.add_argument("--command-topic", default="command", help="raw-topic rebuild")
     p.add_argument("--dx-desired", type=float, default=None,
                    help="raw-topic rebuild: the context dx_d [m] (default: the sim config's task.dx_desired)")
+    p.add_argument("--blas-threads", type=int, default=1,
+                   help="BLAS threads while episodes are added (as the learner node's blas_threads; 0: default)")
+    p.add_argument("--iterate-threads", type=int, default=0,
+                   help="BLAS threads for the iterations (as the learner's iterate_threads; 0: one per core)")
     p.add_argument("--publish", action="store_true",
                    help="publish the final policy on 'policy' (transient_local) for a running executor")
     p.add_argument("--publish-wait", type=float, default=5.0, help="seconds to wait for a subscriber when publishing")
@@ -63,6 +67,18 @@ def _line(r):
 
 
 def cmd_learn(args):
+    import contextlib
+
+    from dexrl_ros import blas
+
+    # as the learner node: few BLAS threads while adding episodes, the default for iterations
+    # (restored afterwards: this may run inside another program, e.g. a test)
+    around_iterate = blas.setup(0, args.iterate_threads or (max(blas.get_threads() or [0])))
+    with blas.threads(args.blas_threads) if args.blas_threads else contextlib.nullcontext():
+        return _learn(args, around_iterate)
+
+
+def _learn(args, around_iterate):
     from dexrl_ros import training
     from dexrl_ros.bags.reader import BagError, Report
 
@@ -88,6 +104,7 @@ def cmd_learn(args):
         order, digests = list(ck.consumed), ck.digests
         run_id, reps = args.run_id or ck.run_id, args.reps_samples or ck.reps_samples
     session = training.LearnerSession(cfg, spi, run_id, reps)
+    session.around_iterate = around_iterate
     report = Report()
     episodes = samples = 0
     t_start = time.perf_counter()
