@@ -30,13 +30,18 @@ def small_learning(path, spi, max_iterations):
     return Path(path)
 
 
-def host_env(base, **extra):
+def host_env(base, static_peers=None):
+    """Discovery over the namespaces' subnet (multicast; nothing else is reachable from them), or
+    with ``static_peers`` (addresses) unicast to those only, the README's two settings."""
     env = dict(base)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"  # the namespaces' subnet: nothing else is reachable
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.pop("ROS_STATIC_PEERS", None)
+    if static_peers:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env["ROS_STATIC_PEERS"] = ";".join(static_peers)
+    else:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
     env["PYTHONUNBUFFERED"] = "1"
-    env.update({k: str(v) for k, v in extra.items()})
     return env
 
 

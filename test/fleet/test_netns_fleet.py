@@ -10,7 +10,8 @@ directory (no shared files), every part started with `dexrl launch config/fleet.
   safely on its own (its monitor judges every frame locally).
 - The learner host is killed with -9 and restarted: it resumes from its checkpoint and catches up
   on the episodes the hands finished meanwhile.
-- A third hand host joins mid-run and its episodes are used.
+- A third hand host joins mid-run and its episodes are used (discovery by static peers here:
+  unicast to the listed addresses, no multicast).
 """
 
 import time
@@ -147,7 +148,10 @@ def test_learner_host_killed_and_restarted_resumes_and_catches_up(lab, env, tmp_
         assert np.max(np.abs(np.array(off[k]) - np.array(live[k]))) <= 1e-9, k
 
 
-def test_a_third_hand_host_joins_mid_run_and_is_used(lab, env, tmp_path):
+def test_a_third_hand_host_joins_mid_run_and_is_used(lab, ros_env, tmp_path):
+    # discovery by static peers this time (no multicast): every host lists the fleet's addresses,
+    # the third hand's too before it exists
+    env = host_env(ros_env, static_peers=[f"{lab.subnet}.{k}" for k in range(1, 5)])
     run = FleetRun(lab, env, tmp_path, spi=300, max_iterations=40)
     _start(run)
     try:
