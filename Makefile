@@ -67,6 +67,7 @@ bench: setup
 
 faults: setup
 	$(VENV)/bin/dexrl faults run --full
+	$(VPY) -m pytest -q test/fleet/long_fleet.py
 
 faults-short: setup
 	$(VPY) -m pytest -q -m campaign test/faults/test_campaign_short.py

@@ -47,6 +47,8 @@ BIN = Path(sys.executable).parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 CLK = os.sysconf("SC_CLK_TCK")
 BLAS_THREADS = 0  # --blas-threads (0: the nodes' own setting)
+NATIVE = True  # --profile-python: Python stacks only, without stopping the processes
+SPP_SHARE = True  # each executor waits after its share of an iteration's samples (config/fleet.yaml)
 
 
 # -- CPU of processes ---------------------------------------------------------------------------
@@ -98,7 +100,7 @@ class Fleet:
                    f"progress_csv:={self.work / 'progress.csv'}", f"seed:={seed}"]
         if learning:
             learner += ["stop_when_converged:=true"] + ([f"max_iterations:={max_iterations}"] if max_iterations else [])
-            spp = 2000
+            spp = 2000 // hands if SPP_SHARE else 2000
         else:  # the graph's own rate: no iteration, nobody waits
             learner += ["stop_when_converged:=false", "samples_per_iteration:=100000000"]
             spp = 0
@@ -309,8 +311,9 @@ def profile(backend, samples, domain, out):
         threads0 = {k: thread_cpu(p) for k, p in fleet.pids.items()}
         n0, t0 = sum(n for _, n in seen), time.monotonic()
         dur = max(10, int(samples / 150))
+        mode = ["--native"] if NATIVE else ["--nonblocking"]
         spies = {k: subprocess.Popen([str(spy), "record", "--pid", str(p), "--rate", "100", "--duration", str(dur),
-                                      "--format", "raw", "--native", "-o", str(out / f"{k.replace('/', '_')}.txt")],
+                                      "--format", "raw", *mode, "-o", str(out / f"{k.replace('/', '_')}.txt")],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                  for k, p in fleet.pids.items()}
         end = time.monotonic() + dur + 2
@@ -369,10 +372,14 @@ def main():
     ap.add_argument("--converge-hands", default="1,4")
     ap.add_argument("--no-converge", action="store_true")
     ap.add_argument("--profile", default=None, metavar="DIR")
+    ap.add_argument("--no-share", action="store_true",
+                    help="convergence runs: executors wait after 2000 samples (not 2000 / hands, config/fleet.yaml's)")
+    ap.add_argument("--profile-python", action="store_true",
+                    help="profile Python stacks only (py-spy --nonblocking: less distortion, native time not split)")
     ap.add_argument("--blas-threads", type=int, default=0, help="OPENBLAS_NUM_THREADS of every node (0: unset)")
     args = ap.parse_args()
-    global BLAS_THREADS
-    BLAS_THREADS = args.blas_threads
+    global BLAS_THREADS, SPP_SHARE, NATIVE
+    BLAS_THREADS, SPP_SHARE, NATIVE = args.blas_threads, not args.no_share, not args.profile_python
     lease = _domain()
     work = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
     try:

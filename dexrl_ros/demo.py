@@ -82,7 +82,8 @@ def run(args):
     executor = [f"seed:={args.seed}", f"episode_id_file:={out / 'policy_executor_episode_id.json'}"]
     if args.samples_per_iteration:
         learner.append(f"samples_per_iteration:={args.samples_per_iteration}")
-        executor.append(f"samples_per_policy:={args.samples_per_iteration}")
+        # a fleet: each hand's share of an iteration (config/fleet.yaml's rule)
+        executor.append(f"samples_per_policy:={args.samples_per_iteration // args.hands}")
     overrides = {
         "hand_driver": [f"backend:={args.backend}", "timing_mode:=lockstep", f"seed:={args.seed}"],
         "sample_collector": [f"output_dir:={out}", "run_name:=episodes"],

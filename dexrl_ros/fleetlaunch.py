@@ -7,8 +7,9 @@ Fleet file format (see config/fleet.yaml)::
       hands: 2                     # how many hands (dexrl launch --hands N overrides it)
       learner: learner             # the graph's node that runs once, in the namespace /fleet
       hand_namespace: /hand{i}     # {i}: the hand's number, 1..N
-      per_hand:                    # ROS parameters that differ per hand ({i} is replaced)
-        policy_executor: {seed: "{i}", episode_id_file: "bags/hand{i}/policy_executor_episode_id.json"}
+      per_hand:                    # ROS parameters per hand: {i} its number, {n} the number of hands,
+                                   # or an integer expression of them, e.g. {2000//n}
+        policy_executor: {seed: "{i}", samples_per_policy: "{2000//n}"}
 
 Every node of the graph except the learner runs once per hand, in the hand's namespace, named
 ``hand<i>/<node>``; the learner runs once in ``/fleet``. Each hand's nodes remap the
@@ -21,7 +22,9 @@ that runs on one machine (README: several hosts).
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import re
 from pathlib import Path
 
 from dexrl_ros import fleet
@@ -85,10 +88,43 @@ def _find(gfile, fleet_file, L):
     raise L.GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found")
 
 
-def _fmt(v, i):
+_TEMPLATE = re.compile(r"\{([^{}]*)\}")
+
+
+def _eval(expr, names):
+    """An integer expression of ``names`` (i, n), integers and + - * // ( ) -- nothing else."""
+    def ev(node):
+        if isinstance(node, ast.Expression):
+            return ev(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, int) and not isinstance(node.value, bool):
+            return node.value
+        if isinstance(node, ast.Name) and node.id in names:
+            return names[node.id]
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.FloorDiv)):
+            a, b = ev(node.left), ev(node.right)
+            if isinstance(node.op, ast.FloorDiv):
+                if b == 0:
+                    raise ValueError("division by zero")
+                return a // b
+            return a + b if isinstance(node.op, ast.Add) else a - b if isinstance(node.op, ast.Sub) else a * b
+        raise ValueError(f"only integers, {', '.join(names)} and + - * // are allowed")
+
+    return ev(ast.parse(expr.strip(), mode="eval"))
+
+
+def _fmt(v, i, n=1):
+    """A per-hand value: '{i}' is the hand's number, '{n}' the number of hands, and an integer
+    expression of them such as '{2000//n}' (each hand's share of an iteration) is evaluated."""
     if isinstance(v, bool):
         return "true" if v else "false"
-    return str(v).replace("{i}", str(i))
+
+    def sub(m):
+        try:
+            return str(_eval(m.group(1), {"i": i, "n": n}))
+        except (SyntaxError, ValueError) as exc:
+            raise _launcher().GraphError(f"fleet.per_hand value {v!r}: {{{m.group(1)}}}: {exc}") from None
+
+    return _TEMPLATE.sub(sub, str(v))
 
 
 def hand_namespaces(n, ns_tpl="/hand{i}"):
@@ -110,7 +146,7 @@ def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
         for spec in graph.nodes:
             if spec.name == learner:
                 continue
-            params = [x for k, v in (per_hand.get(spec.name) or {}).items() for x in ("-p", f"{k}:={_fmt(v, i)}")]
+            params = [x for k, v in (per_hand.get(spec.name) or {}).items() for x in ("-p", f"{k}:={_fmt(v, i, n)}")]
             nodes.append(dataclasses.replace(spec, name=f"{hand}/{spec.name}",
                                              ros_args=["-r", f"__ns:={ns}"] + remaps + list(spec.ros_args) + params))
     return dataclasses.replace(graph, nodes=nodes)

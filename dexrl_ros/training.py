@@ -114,6 +114,12 @@ class LearnerSession:
         if missing:
             raise ValueError(f"transitions of {key}: missing {', '.join(missing)}")
         n = int(np.asarray(transitions["r"]).size)
+        for k in TRANSITION_KEYS:  # all or nothing: no half-added episode when a part is bad
+            x = np.asarray(transitions[k])
+            if x.shape[:1] != (n,):
+                raise ValueError(f"transitions of {key}: {k} has {x.shape[0] if x.ndim else 0} rows, r has {n}")
+            if k != "terminal" and not np.all(np.isfinite(x.astype(float))):
+                raise ValueError(f"transitions of {key}: {k} has non-finite values")
         if n:
             current = self._current_mask(policy_ids, n)
             cols = [np.asarray(transitions[k]) for k in TRANSITION_KEYS]

@@ -138,8 +138,8 @@ class Learner(Node):
             ep = fleet_io.from_bytes(data, self.params["max_episode_bytes"])
         except fleet.EpisodeSamplesError as exc:
             self.rejected += 1
-            self.get_logger().error(f"rejected an episode samples message ({self.rejected} so far): {exc}",
-                                    throttle_duration_sec=1.0)
+            if self.rejected <= 20 or self.rejected % 100 == 0:  # every reason named, a flood bounded
+                self.get_logger().error(f"rejected an episode samples message ({self.rejected} so far): {exc}")
             return
         stale0, iteration = self.session.stale_samples, self.session.iteration
         if self._add(ep.key, ep.transitions, ep.policy_ids, fleet.digest(ep.transitions, ep.policy_ids)):

@@ -23,7 +23,7 @@ import time
 from rclpy.node import Node
 
 from dexrl_msgs.msg import EpisodeSamples
-from dexrl_ros import fleet
+from dexrl_ros import fleet, training
 from dexrl_ros.nodes import fleet_io
 
 from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, TOPIC_COMMAND,
@@ -116,6 +116,7 @@ class Collector(Node):
                                         custom_data={"dexrl.run": run, "dexrl.hand": self.hand},
                                         key_prefix=f"{self.hand}/{run}")
         self.cb_ns = 0
+        self.announce_ns = 0  # of cb_ns: announcing finished episodes (their samples included)
         self.subs = [
             self.create_subscription(_import_type(msgtype), topic, self._make_callback(topic),
                                      QOS_LATCHED if is_latched else
@@ -154,9 +155,12 @@ class Collector(Node):
             except Exception as exc:  # a failing disk must not kill the graph's recorder silently
                 self.get_logger().error(f"cannot record a message on {topic}: {exc}")
                 return
+            t1 = time.perf_counter_ns()
             for summary in done:
                 self._announce(summary)
-            self.cb_ns += time.perf_counter_ns() - t0
+            t2 = time.perf_counter_ns()
+            self.cb_ns += t2 - t0
+            self.announce_ns += t2 - t1
 
         return callback
 
@@ -176,7 +180,7 @@ class Collector(Node):
         if self.pub_samples is None or not n:
             return []
         on_disk = self.recorder.on_disk_at_start
-        return [str(on_disk[eid]) for eid in sorted(on_disk)[-n:]]
+        return [on_disk[eid] for eid in sorted(on_disk)[-n:]]
 
     def _on_republish(self):
         """A few old bags per tick: recording goes on meanwhile."""
@@ -186,12 +190,14 @@ class Collector(Node):
                 self.get_logger().info(f"samples of the finished bags on disk published again "
                                        f"({self.samples_sent} episodes)")
                 return
-            self._publish_samples(self._republish.pop(0))
+            bag = self._republish.pop(0)
+            # the key the bag carries; a bag written before keys existed gets this hand's
+            key = training.bag_fleet_key(bag) or f"{self.recorder.key_prefix}/{bag.name}"
+            self._publish_samples(str(bag), key)
 
     def _publish_samples(self, bag_path, key="", task_states=None):
         """The finished bag's transitions as ``dexrl learn`` reads them, published: from the task
         states decoded while recording (``task_states``), else read back from the bag."""
-        from dexrl_ros import training
         from dexrl_ros.bags.reader import Report
 
         if self.pub_samples is None:
@@ -259,7 +265,7 @@ class Collector(Node):
             eps = max(1, rec.stats["episodes"])
             self.get_logger().info(
                 f"{n} messages received, {rec.stats['written']} written, {rec.stats['episodes']} episodes; "
-                f"{(self.cb_ns - io_in_callbacks) / n / 1e3:.1f} us/message in callbacks "
+                f"{(self.cb_ns - io_in_callbacks - self.announce_ns) / n / 1e3:.1f} us/message in callbacks "
                 f"({rec.write_ns / max(1, rec.stats['written']) / 1e3:.1f} us of it in bag writes), "
                 f"{rec.episode_io_ns / eps / 1e6:.1f} ms per episode to open+finish its bag, "
                 f"{self.samples_ns / max(1, self.samples_sent) / 1e6:.1f} ms to publish its samples "

@@ -19,12 +19,15 @@ BIN = Path(sys.executable).parent
 FLEET = ROOT / "config" / "fleet.yaml"
 
 
-def small_learning(path, spi, max_iterations):
-    """Chapter 4 made small for tests, as the fault campaign does: 3x3x2 x 2x2 features."""
+def small_learning(path, spi, max_iterations, thesis_grid=False):
+    """Chapter 4 made small for tests, as the fault campaign does: 3x3x2 x 2x2 features (unless
+    ``thesis_grid``); ``max_iterations`` 0 keeps the config's cap."""
     sec = yaml.safe_load((ROOT / "config" / "learning.yaml").read_text())["stabilisation"]
-    sec["learner"]["state_grid"] = [3, 3, 2]
-    sec["learner"]["action_grid"] = [2, 2]
-    sec["learner"]["max_iterations"] = max_iterations
+    if not thesis_grid:
+        sec["learner"]["state_grid"] = [3, 3, 2]
+        sec["learner"]["action_grid"] = [2, 2]
+    if max_iterations:
+        sec["learner"]["max_iterations"] = max_iterations
     sec["samples_per_iteration"] = spi
     Path(path).write_text(yaml.safe_dump({"stabilisation": sec}))
     return Path(path)
@@ -46,10 +49,12 @@ def host_env(base, static_peers=None):
 
 
 class FleetRun:
-    def __init__(self, lab, env, tmp_path, spi=300, max_iterations=3, stop_when_converged=True, hands=2):
+    def __init__(self, lab, env, tmp_path, spi=300, max_iterations=3, stop_when_converged=True, hands=2,
+                 thesis_grid=False, backend="kinematic"):
         self.lab, self.env = lab, env
         self.spi = spi
-        self.learning = small_learning(tmp_path / "learning.yaml", spi, max_iterations)
+        self.backend = backend
+        self.learning = small_learning(tmp_path / "learning.yaml", spi, max_iterations, thesis_grid)
         self.stop_when_converged = stop_when_converged
         self.learner_host = lab.add_host("learner")
         self.hands = {}
@@ -74,8 +79,8 @@ class FleetRun:
         h = self.hands.get(name) or self.lab.add_host(name)
         self.hands[name] = h
         cmd = [BIN / "dexrl", "launch", FLEET, "--hands", str(max(k, self.n_hands)), "--only", name,
-               "--set", "hand_driver:backend:=kinematic", "--set", "hand_driver:command_log:=driver.jsonl",
-               "--set", f"policy_executor:samples_per_policy:={self.spi}"]
+               "--set", f"hand_driver:backend:={self.backend}", "--set", "hand_driver:command_log:=driver.jsonl",
+               "--set", f"policy_executor:samples_per_policy:={self.spi // self.n_hands}"]  # the share
         return h.run(cmd, self.env, "launch.log")
 
     # -- reading hosts' disks ----------------------------------------------------------------

@@ -83,3 +83,14 @@ def test_cli_refuses_hands_with_a_plain_graph_and_unknown_parts(capsys):
     assert "no part(s) hand7" in capsys.readouterr().err
     assert dexrl(["launch", str(FLEET), "--set", "gripper:x:=1"]) == 2
     assert "--set names node(s) not in the graph: gripper" in capsys.readouterr().err
+
+
+def test_per_hand_values_may_use_the_hand_count():
+    for n, share in ((1, 2000), (3, 666), (4, 500)):
+        g = launcher.load_graph(FLEET, hands=n)
+        ex = next(s for s in g.nodes if s.name == f"hand{n}/policy_executor")
+        assert f"samples_per_policy:={share}" in _args(ex) and f"seed:={n}" in _args(ex)
+    assert fleetlaunch._fmt("x{i}y{n*2+1}", 3, 5) == "x3y11"
+    for bad in ("{__import__('os')}", "{n/2}", "{2000//0}", "{m}"):
+        with pytest.raises(launcher.GraphError, match="fleet.per_hand value"):
+            fleetlaunch._fmt(bad, 1, 2)

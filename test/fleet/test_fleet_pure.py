@@ -265,3 +265,15 @@ def test_order_names_missing_and_changed_bags(tmp_path, capsys):
     assert dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
                   "--order", str(tmp_path / "ck.npz"), "--checkpoint", str(tmp_path / "o.npz")]) == 1
     assert f"1 bag(s) differ from what the learner used, e.g. {keys[1]}" in capsys.readouterr().err
+
+
+def test_a_bad_episode_is_refused_whole():
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    good = _episode(10, "h/r/e1")
+    s.add_episode(good.key, good.transitions, good.policy_ids)
+    bad = _episode(10, "h/r/e2", pids=["run/it0"] * 5 + ["run/it7"] * 5)
+    bad.transitions["s_next"][7, 1] = np.nan  # in the stale part: added after the current part
+    n = s.pi.n_samples
+    with pytest.raises(ValueError, match="h/r/e2: s_next has non-finite values"):
+        s.add_episode(bad.key, bad.transitions, bad.policy_ids)
+    assert s.pi.n_samples == n and not s.is_used(bad.key) and s.consumed == [good.key]
