@@ -277,3 +277,18 @@ def test_a_bad_episode_is_refused_whole():
     with pytest.raises(ValueError, match="h/r/e2: s_next has non-finite values"):
         s.add_episode(bad.key, bad.transitions, bad.policy_ids)
     assert s.pi.n_samples == n and not s.is_used(bad.key) and s.consumed == [good.key]
+
+
+def test_blas_threads_are_set_at_run_time_and_restored():
+    from dexrl_ros import blas
+
+    before = blas.get_threads()
+    assert before and all(n >= 1 for n in before)  # numpy's and scipy's OpenBLAS
+    with blas.threads(1):
+        assert set(blas.get_threads()) == {1}
+        np.linalg.solve(np.eye(50) * 2.0, np.ones(50))  # BLAS still works
+    assert blas.get_threads() == before
+    around = blas.setup(0, 1)
+    with around():
+        assert set(blas.get_threads()) == {1}
+    assert blas.get_threads() == before
