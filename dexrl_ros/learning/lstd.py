@@ -1,4 +1,4 @@
-"""Least-squares temporal-difference learning of Q (thesis §2.4, eq 2.11-2.16, 3.2).
+"""Least-squares temporal-difference learning of Q (thesis §2.4, eq 2.3, 2.7-2.16, 3.2).
 
 A_hat and b_hat are *sums* over samples (eq 2.13), so a fixed ridge lambda weakens as data grows.
 Terminal samples (e-stop, workspace exit) do not bootstrap: their phi' is zero.
@@ -41,17 +41,36 @@ def _check_batch(phi, phi_next, rewards, terminal):
 def lstd_statistics(phi, phi_next, rewards, gamma, terminal=None):
     """A_hat = Phi^T (Phi - gamma Phi'), b_hat = Phi^T R (eq 2.13). phi' = 0 where terminal.
 
+    theta = A_hat^-1 b_hat is the fixed point theta = u*(theta) of the least-squares solution
+    u* = (Phi^T Phi)^-1 Phi^T (R + gamma Phi' theta) of eq 2.12 (minimising the MSTDE, eq 2.11).
+
     Returns (A_hat (D, D), b_hat (D,)).
     """
     if not (0.0 <= gamma <= 1.0):
         raise ValueError(f"gamma: must be in [0, 1], got {gamma!r}")
     phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
-    diff = phi - gamma * np.where(terminal[:, None], 0.0, phi_next)
+    diff = _phi_minus_gamma_phi_next(phi, phi_next, gamma, terminal)
     return phi.T @ diff, phi.T @ rewards
 
 
+def _phi_minus_gamma_phi_next(phi, phi_next, gamma, terminal, overwrite=False):
+    """Phi - gamma Phi' of eq 2.13 with Phi' = 0 on terminal rows. ``overwrite``: reuse phi_next's
+    memory (saves one N x D copy; the caller's phi_next is destroyed)."""
+    if overwrite and phi_next.dtype == np.float64 and phi_next.flags.writeable:
+        diff = phi_next
+        diff[terminal] = 0.0
+    else:
+        diff = np.where(terminal[:, None], 0.0, phi_next)
+    diff *= -gamma
+    diff += phi
+    return diff
+
+
 def lstd_solve(A, b, lam=0.0):
-    """Regularised LSTD fixed point theta = (A_hat + lambda I)^-1 b_hat (eq 2.15; lam = 0: eq 2.13)."""
+    """Regularised LSTD fixed point theta = (A_hat + lambda I)^-1 b_hat (eq 2.15; lam = 0: eq 2.13).
+
+    The minimiser of the l2-penalised TD error of eq 2.14 (eq 2.15 as intended; its middle term is
+    a misprint)."""
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
@@ -112,14 +131,34 @@ def search_lambda(A_train, b_train, A_test, b_test, log10_bounds=(-8.0, 4.0), n_
     return float(10.0**best_x), float(best_e)
 
 
+def mse(y, y_hat):
+    """Mean squared error 1/N ||y - y_hat||^2 (eq 2.3)."""
+    d = np.asarray(y, dtype=float) - np.asarray(y_hat, dtype=float)
+    return float(np.mean(d * d))
+
+
+def td_target(q_next, rewards, gamma, terminal=None):
+    """y_hat = R + gamma Q(s', a') (the bracket of eq 2.8, y_hat of eq 2.11); Q(s', a') = 0 on
+    terminal samples (the right-hand side of the Bellman equation 2.7 on the samples)."""
+    q_next = np.asarray(q_next, dtype=float)
+    nxt = q_next if terminal is None else np.where(np.asarray(terminal, dtype=bool), 0.0, q_next)
+    return np.asarray(rewards, dtype=float) + gamma * nxt
+
+
+def td_errors(q, q_next, rewards, gamma, terminal=None):
+    """TD errors delta_i = Q(s_i, a_i) - [r_i + gamma Q(s'_i, a'_i)] (eq 2.8), from Q values."""
+    return np.asarray(q, dtype=float) - td_target(q_next, rewards, gamma, terminal)
+
+
 def mstde(phi, phi_next, rewards, theta, gamma, terminal=None, u=None):
-    """Mean squared TD error (eq 2.11): 1/N ||Phi u - (R + gamma Phi' theta)||^2, u = theta by default."""
+    """Mean squared TD error (eq 2.11): 1/N ||Phi u - (R + gamma Phi' theta)||^2, u = theta by default.
+
+    The MSE (eq 2.3) of Phi u against the TD target; Q = Phi theta is the linear model of eq 2.9.
+    """
     phi, phi_next, rewards, terminal = _check_batch(phi, phi_next, rewards, terminal)
     theta = np.asarray(theta, dtype=float)
     u = theta if u is None else np.asarray(u, dtype=float)
-    nxt = np.where(terminal, 0.0, phi_next @ theta)
-    d = phi @ u - (rewards + gamma * nxt)
-    return float(d @ d / d.size)
+    return mse(phi @ u, td_target(phi_next @ theta, rewards, gamma, terminal))
 
 
 class LSTDAccumulator:
@@ -176,14 +215,7 @@ class LSTDAccumulator:
         is_test = np.asarray(is_test, dtype=bool).ravel()
         if is_test.shape[0] != phi.shape[0]:
             raise ValueError(f"is_test: {is_test.shape[0]} flags for {phi.shape[0]} samples")
-        # Phi - gamma Phi' with Phi' = 0 on terminal rows (eq 2.13)
-        if overwrite and phi_next.dtype == np.float64 and phi_next.flags.writeable:
-            diff = phi_next
-            diff[terminal] = 0.0
-        else:
-            diff = np.where(terminal[:, None], 0.0, phi_next)
-        diff *= -self.gamma
-        diff += phi
+        diff = _phi_minus_gamma_phi_next(phi, phi_next, self.gamma, terminal, overwrite)
         for mask, which in ((~is_test, "train"), (is_test, "test")):
             if not mask.any():
                 continue
@@ -201,6 +233,27 @@ class LSTDAccumulator:
                 self.A_test += A
                 self.b_test += b
                 self.n_test += int(mask.sum())
+
+    def add_transitions(self, q_features, batch, is_test, chunk_size=None):
+        """Accumulate checked transitions (eq 3.2): phi = q_features(s, a), phi' = q_features(s', a').
+
+        ``batch``: dict s, a, r, s_next, a_next, terminal (see dexrl_ros.learning.samples);
+        ``is_test`` (N,) bool. Features are evaluated ``chunk_size`` rows at a time (default: the
+        accumulator's), training rows first, then held-out rows, so that every chunk is all-train
+        or all-test and no masked copy is made.
+        """
+        cs = self.chunk_size if chunk_size is None else int(chunk_size)
+        is_test = np.asarray(is_test, dtype=bool).ravel()
+        n = is_test.size
+        order = np.argsort(is_test, kind="stable")
+        n_train = int(n - is_test.sum())
+        for lo, hi in ((0, n_train), (n_train, n)):
+            for i in range(lo, hi, cs):
+                idx = order[i:min(i + cs, hi)]
+                phi = q_features(batch["s"][idx], batch["a"][idx])
+                phi_next = q_features(batch["s_next"][idx], batch["a_next"][idx])
+                self.add(phi, phi_next, batch["r"][idx], batch["terminal"][idx], is_test[idx],
+                         check=False, overwrite=True)
 
     def fold_test_into_train(self):
         """Move the held-out sums into the training sums (A and b are unchanged), so that the next
@@ -235,15 +288,19 @@ class LSTDAccumulator:
         return {"A_train": self.A_train.copy(), "b_train": self.b_train.copy(),
                 "A_test": self.A_test.copy(), "b_test": self.b_test.copy(),
                 "n_train": self.n_train, "n_test": self.n_test, "gamma": self.gamma,
-                "test_fraction": self.test_fraction, "n_features": self.n_features}
+                "test_fraction": self.test_fraction, "n_features": self.n_features, "chunk_size": self.chunk_size}
 
     @classmethod
     def from_state_dict(cls, d):
-        acc = cls(int(d["n_features"]), float(d["gamma"]), float(d["test_fraction"]))
-        acc.A_train = np.array(d["A_train"], dtype=float)
-        acc.b_train = np.array(d["b_train"], dtype=float)
-        acc.A_test = np.array(d["A_test"], dtype=float)
-        acc.b_test = np.array(d["b_test"], dtype=float)
+        """Rebuild from :meth:`state_dict` (also after ``np.savez``: 0-d arrays are fine). A dict
+        without chunk_size (written before it was stored) gets the default 4096. Raises
+        ValueError naming a sum of the wrong shape."""
+        acc = cls(int(d["n_features"]), float(d["gamma"]), float(d["test_fraction"]), int(d.get("chunk_size", 4096)))
+        for key in ("A_train", "b_train", "A_test", "b_test"):
+            arr = np.array(d[key], dtype=float)
+            if arr.shape != getattr(acc, key).shape:
+                raise ValueError(f"{key}: shape {arr.shape} does not match n_features = {acc.n_features}")
+            setattr(acc, key, arr)
         acc.n_train = int(d["n_train"])
         acc.n_test = int(d["n_test"])
         return acc
