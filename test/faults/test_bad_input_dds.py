@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from dexrl_msgs.msg import (BioTac, BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, PolicyParams,
+from dexrl_msgs.msg import (BioTac, BioTacArray, EpisodeSamples, FingertipCommand, FingertipState, PolicyParams,
                             SafetyStatus)
-from dexrl_ros.nodes import common
+from dexrl_ros.nodes import common, fleet_io
 from graph_util import NodeProcess, Probe
 
 NAMES = ["index", "middle", "ring", "thumb"]
@@ -184,20 +184,20 @@ def _policy_msg(policy_id, **change):
 
 
 def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_path):
-    """A few malformed policies into the executor, bogus episode announcements into the learner:
+    """A few malformed policies into the executor, malformed episode samples into the learner:
     both log a rejection, stay alive, keep their state (the executor its policy, the learner its
     checkpoint and iteration)."""
     probe = Probe(rclpy_context, "bad_msgs_probe")
     procs = []
     try:
         pub_p = probe.node.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
-        pub_e = probe.node.create_publisher(EpisodeSummary, "/bad/episodes", common.QOS_EVENTS)
+        pub_e = probe.node.create_publisher(EpisodeSamples, "/bad/episode_samples", fleet_io.samples_qos(100))
         ex = NodeProcess("policy_executor", ros_env, tmp_path, "policy_executor.yaml")
         procs.append(ex)
         ck = tmp_path / "ck.npz"
         ln = NodeProcess("learner", ros_env, tmp_path, "learner.yaml",
                          {"checkpoint": str(ck), "policy_out": "", "progress_csv": "", "stop_when_converged": False},
-                         ros_args=["-r", "episodes:=/bad/episodes", "-r", "policy:=/learner_policy"])
+                         ros_args=["-r", "episode_samples:=/bad/episode_samples", "-r", "policy:=/learner_policy"])
         procs.append(ln)
         probe.wait_for(lambda: pub_p.get_subscription_count() and pub_e.get_subscription_count(), 30, "nodes")
         pub_p.publish(_policy_msg("good"))
@@ -213,13 +213,16 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
             pub_p.publish(m)
             probe.wait_for(lambda m=m: f"rejected policy '{m.policy_id}'" in ex.output(), 10, f"rejection of {m.policy_id}")
         assert ex.alive() and ex.output().count("in force") == 1, ex.output()[-2000:]
-        garbage = tmp_path / "garbage"
-        garbage.mkdir()
-        (garbage / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9")
-        (garbage / "garbage.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 50)
-        for path in ("", "/nonexistent/episode_000001", str(garbage), str(tmp_path / "ck.npz"), "\x00weird"):
-            pub_e.publish(EpisodeSummary(episode_id=4294967295, steps=100, bag_path=path))
-        probe.wait_for(lambda: ln.output().count("cannot read") + ln.output().count("ERROR") >= 4, 20,
+        # episodes reach the learner as EpisodeSamples (no files): wrong sizes, NaN, a huge n, no message
+        for m in (EpisodeSamples(hand="h", key="h/r/e1", n=5, state_dim=3, action_dim=2),
+                  EpisodeSamples(hand="h", key="h/r/e2", n=4294967295, state_dim=3, action_dim=2),
+                  EpisodeSamples(hand="h", key="other/r/e3", n=0, state_dim=3, action_dim=2),
+                  EpisodeSamples(hand="h", key="h/r/e4", n=1, state_dim=3, action_dim=2, s=[math.nan] * 3,
+                                 a=[0.0] * 2, r=[0.0], s_next=[0.0] * 3, a_next=[0.0] * 2, terminal=[False],
+                                 policy_ids=["x"], policy_counts=[1])):
+            pub_e.publish(m)
+        pub_e.publish(b"\x00\x01\x00\x00" + b"\xfe" * 40)
+        probe.wait_for(lambda: ln.output().count("rejected an episode") + ln.output().count("not used") >= 5, 20,
                        "the learner's rejections")
         probe.spin_for(0.5)
         assert ln.alive(), ln.output()[-2000:]
