@@ -16,8 +16,9 @@ Every node of the graph except the learner runs once per hand, in the hand's nam
 learner-facing topics to the fleet-wide names (:data:`dexrl_ros.fleet.FLEET_REMAPS`):
 ``policy`` and ``learner/progress`` come from the learner, ``episode_samples`` goes to it. All
 other topics and services stay inside the hand's namespace (``/clock`` too: each hand's lockstep
-time is its own), so a hand's safety loop never depends on another host. ``select(graph, "learner,hand2")`` keeps only some of them -- the part of the fleet
-that runs on one machine (README: several hosts).
+time is its own), so a hand's safety loop never depends on another host.
+``select(graph, "learner,hand2")`` keeps only some of them -- the part of the fleet that runs on
+one machine (README: several hosts).
 """
 
 from __future__ import annotations
@@ -140,7 +141,8 @@ def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
     nodes = []
     for spec in graph.nodes:
         if spec.name == learner:
-            nodes.append(dataclasses.replace(spec, ros_args=["-r", f"__ns:={fleet.FLEET_NAMESPACE}"] + list(spec.ros_args)))
+            ns = ["-r", f"__ns:={fleet.FLEET_NAMESPACE}"]
+            nodes.append(dataclasses.replace(spec, ros_args=ns + list(spec.ros_args)))
     for i, ns in enumerate(hand_namespaces(n, ns_tpl), start=1):
         hand = fleet.hand_name(ns)
         for spec in graph.nodes:

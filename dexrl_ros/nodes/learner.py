@@ -207,7 +207,8 @@ class Learner(Node):
         if s is not None:
             hands = ", ".join(f"{h} {n}" for h, n in sorted(self.by_hand.items())) or "none live"
             self.get_logger().info(f"{len(s.consumed)} episodes used ({hands}), {s.skipped} repeats skipped, "
-                                   f"{s.stale_samples} samples of an older policy (LSTD only), {self.rejected} rejected")
+                                   f"{s.stale_samples} samples of an older policy (LSTD only), "
+                                   f"{self.rejected} rejected")
 
     def _check_done(self):
         if self.session.converged and self.params["stop_when_converged"]:

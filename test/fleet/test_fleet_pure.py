@@ -79,7 +79,8 @@ def test_decode_rejects_malformed_messages_naming_the_field(field, value, text):
 
 def test_size_is_checked_before_decoding():
     data = serialize_message(_msg(_episode(50)))
-    with pytest.raises(fleet.EpisodeSamplesError, match=f"message of {len(data)} bytes, more than max_episode_bytes 1000"):
+    with pytest.raises(fleet.EpisodeSamplesError,
+                       match=f"message of {len(data)} bytes, more than max_episode_bytes 1000"):
         fleet_io.from_bytes(data, 1000)
     with pytest.raises(fleet.EpisodeSamplesError, match="not a decodable EpisodeSamples"):
         fleet_io.from_bytes(b"\x00\x01\x00\x00garbage", 10**6)

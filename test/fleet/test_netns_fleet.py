@@ -14,6 +14,7 @@ directory (no shared files), every part started with `dexrl launch config/fleet.
   unicast to the listed addresses, no multicast).
 """
 
+import json
 import time
 
 import numpy as np
@@ -61,7 +62,7 @@ def test_two_hand_hosts_and_a_learner_host_learn_three_iterations(lab, env, tmp_
     on_disk = {**run.bags("hand1"), **run.bags("hand2")}
     assert set(ck.consumed) <= set(on_disk)
     # offline = live, in the learner's order, from the hosts' own bags
-    live = __import__("json").loads((run.learner_host.workdir / "policy.json").read_text())
+    live = json.loads((run.learner_host.workdir / "policy.json").read_text())
     off, _ = run.offline_policy(tmp_path / "offline_policy.json")
     assert off["policy_id"] == live["policy_id"] == "run/it3"
     for k in ("theta_mu", "sigma"):
@@ -141,7 +142,7 @@ def test_learner_host_killed_and_restarted_resumes_and_catches_up(lab, env, tmp_
     its = [int(r["iteration"]) for r in run.progress()]
     assert its == sorted(its) and its[-1] > done
     # the learner's episode order, across its crash, still reproduces its policy offline
-    live = __import__("json").loads((run.learner_host.workdir / "policy.json").read_text())
+    live = json.loads((run.learner_host.workdir / "policy.json").read_text())
     off, _ = run.offline_policy(tmp_path / "offline_policy.json")
     assert off["policy_id"] == live["policy_id"]
     for k in ("theta_mu", "sigma"):
