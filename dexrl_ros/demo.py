@@ -35,12 +35,9 @@ def register(subparsers):
 def _graph_file(arg, name="graph.yaml"):
     if arg:
         return Path(arg)
-    here = Path(__file__).resolve().parent.parent / "config" / name
-    if here.is_file():
-        return here
-    from ament_index_python.packages import get_package_share_directory
+    from dexrl_ros.resources import config_file  # the package's one lookup of shipped files
 
-    return Path(get_package_share_directory("dexrl_ros")) / "config" / name
+    return config_file(name)
 
 
 def _fleet_overrides(graph, out, args, overrides):

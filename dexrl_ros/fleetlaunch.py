@@ -74,19 +74,12 @@ def load_fleet(path, data, hands=None):
 
 
 def _find(gfile, fleet_file, L):
-    p = Path(gfile)
-    for c in ([p] if p.is_absolute() else [fleet_file.parent / p, fleet_file.parent.parent / p, Path.cwd() / p]):
-        if c.is_file():
-            return c
-    try:
-        from ament_index_python.packages import get_package_share_directory
+    from dexrl_ros import resources  # the package's one lookup of shipped files
 
-        c = Path(get_package_share_directory("dexrl_ros")) / p
-        if c.is_file():
-            return c
-    except Exception:
-        pass
-    raise L.GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found")
+    try:
+        return resources.find_file(gfile, search=(fleet_file.parent, fleet_file.parent.parent, Path.cwd()))
+    except FileNotFoundError as exc:
+        raise L.GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found ({exc})") from None
 
 
 _TEMPLATE = re.compile(r"\{([^{}]*)\}")
