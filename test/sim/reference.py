@@ -43,6 +43,8 @@ def _struct_digest(obj, prefix):
             continue
         if isinstance(v, np.ndarray):
             out[prefix + name] = _h(v)
+        elif isinstance(v, bytes):  # the names buffer
+            out[prefix + name] = hashlib.sha256(v).hexdigest()[:24]
         elif isinstance(v, (bool, int, float, np.integer, np.floating)):
             out[prefix + name] = repr(v)
     return out
