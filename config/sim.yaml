@@ -5,6 +5,7 @@
 backend: mujoco            # mujoco | kinematic
 seed: 0
 control_dt: 0.01           # s, 100 Hz (rate of the Allegro ROS 2 driver)
+command_latency: 0.0       # s between a command and its actuation: whole control periods, 0-5 (0-0.05 s)
 
 task:
   episode_steps: 100
@@ -52,6 +53,7 @@ biotac:
   electrode_gain: 120.0    # counts per N at an electrode right under the contact
   electrode_spread: 0.6    # rad, angular width of an electrode's response
   electrode_noise: 3.0
+  pdc_tau: 0.0             # s, first-order lag of pdc (0: none; range 0-0.1)
 
 kinematic:                 # the thesis's own simulation (Fig 4.4, 4.5)
   compression_opt: 0.003   # m; optimum p_d reached at this compression (border II/III)
@@ -72,3 +74,25 @@ mujoco:
   armature: 0.0005         # kg m^2, reflected rotor inertia
   ik_iterations: 1
   settle_steps: 60         # max control periods to close the grip at reset
+  # dynamics options (docs/sim.md, "Dynamics"); the defaults are the ideal hand
+  joint_friction: 0.0      # N m, dry friction of every hand joint while it slides (0-0.2)
+  joint_friction_static: 0.0  # N m, breakaway friction at rest; above joint_friction: stick-slip (0 or >= joint_friction, <= 0.3)
+  stribeck_velocity: 0.01  # rad/s, joint speed over which static falls to sliding friction (exp(-(v/v_s)^2))
+  contact_timeconst: 0.01  # s, BioTac contact softness (solref time constant, damping ratio 1; 0.004-0.1)
+  noslip_iterations: 0     # MuJoCo noslip solver iterations (0: off; > 0: no creep of sticking contacts)
+
+# Per-episode domain randomisation (dexrl_ros.sim.dynamics): with enabled: true, every range that
+# is not null is drawn uniformly at each reset (seeded by the reset's seed), applied, recorded in
+# the episode's bag (hand/dynamics) and shown by `dexrl bag info`. The object width has its own
+# object.width_range. These ranges are the ones the randomised policy of docs/results.md trained on.
+randomise:
+  enabled: false
+  joint_friction: [0.0, 0.04]         # N m
+  joint_friction_static: [0.0, 0.08]  # N m (raised to joint_friction when drawn below it)
+  gain_scale: [0.7, 1.6]              # x mujoco.kp and mujoco.kv together
+  command_latency: [0.0, 0.02]        # s, drawn as a whole number of control periods
+  pdc_tau: [0.0, 0.02]                # s
+  pdc_noise: [1.0, 3.0]               # counts
+  object_mass: [0.02, 0.04]           # kg
+  object_friction: [0.8, 1.5]
+  contact_timeconst: null             # s

@@ -12,6 +12,10 @@ Both implement the same calls:
 - ``step(action) -> HandObservation``: one control period (``control_dt`` = 10 ms) with the task
   action a = (change of dx, change of dz) in normalised units, clipped to +-task.action_bound;
   metric change = a * task.action_scale (m). Action of wrong shape / non-finite: ValueError.
+  With a command latency of n periods (``command_latency``) the action applied is the one given
+  n steps before (zero in the first n steps after a reset).
+- ``dynamics``: the episode's dynamics record (:mod:`dexrl_ros.sim.dynamics`), drawn at every
+  reset when ``randomise.enabled``; ``dynamics_randomised`` says whether it was drawn.
 - ``open_grip() -> HandObservation``: one control period towards the safe open posture, no task
   command (what the driver does while an e-stop is latched).
 - ``observation() -> HandObservation``: the current observation without advancing time.
@@ -22,8 +26,9 @@ import dataclasses
 
 import numpy as np
 
+from . import dynamics as dyn
 from . import hand_spec, task
-from .config import WIDTH_MAX, WIDTH_MIN, load_config
+from .config import WIDTH_MAX, WIDTH_MIN, latency_periods, load_config
 
 
 @dataclasses.dataclass
@@ -180,6 +185,30 @@ class HandBackend(abc.ABC):
         self.rng = np.random.default_rng(self.cfg["seed"])
         self.object_width = float(self.cfg["object"]["width"])
         self.time = 0.0
+        self.dynamics = dyn.nominal(self.cfg, self.name)
+        self.dynamics_randomised = dyn.randomised(self.cfg)
+        self._dyn_stream = np.random.default_rng([int(self.cfg["seed"]), dyn.SEED_SALT])
+        self.delay = dyn.CommandDelay(latency_periods(self.cfg))
+
+    def _episode_dynamics(self, seed):
+        """At a reset: draw this episode's dynamics (randomise.enabled) and apply them; restart the
+        command latency queue. Returns the record (its object_width is set once the width is)."""
+        if self.dynamics_randomised:
+            values = dyn.draw(self.cfg, dyn.episode_rng(seed, self._dyn_stream), self.name)
+            self._apply_dynamics(values)
+        else:
+            values = dyn.nominal(self.cfg, self.name)
+        self.delay.reset(latency_periods(self.cfg, values["command_latency"]))
+        self.dynamics = values
+        return values
+
+    def _apply_dynamics(self, values):
+        """Make the hand behave as the record says (the backends add their physics)."""
+        self.biotac.set_pdc(values["pdc_tau"], values["pdc_noise"])
+
+    def _delayed(self, action):
+        """The validated action, through the command latency queue."""
+        return self.delay.push(task.check_action(action, self.cfg))
 
     def _seed(self, seed):
         if seed is None:

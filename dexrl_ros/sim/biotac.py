@@ -8,6 +8,8 @@ sensor's ADC:
 pdc (static pressure)
     pdc = pdc_baseline + S * tanh(pdc_gain * F / S) + N(0, pdc_noise^2)       S = pdc_saturation
     linear (pdc_gain counts/N) for small forces, saturating smoothly, monotone in F.
+    With pdc_tau > 0 the force term lags as a first-order low-pass with that time constant
+    (sampled per frame: y += (1 - exp(-dt / pdc_tau)) (x - y)), the sensor's delayed response.
 pac (dynamic pressure), 22 samples per frame (2.2 kHz, as the real sensor streams them)
     the force is interpolated linearly across the frame and passed through a first-order
     high-pass filter with time constant pac_tau; pac_k = pac_baseline + pac_gain * y_k + noise.
@@ -84,11 +86,22 @@ class BioTacModel:
         self._base_row = np.concatenate(
             [[p["pdc_baseline"], p["tdc_baseline"], p["tac_baseline"]], np.full(N_PAC, p["pac_baseline"]), self.e_base]
         ) + 0.5
+        self.set_pdc(p["pdc_tau"], p["pdc_noise"])
         self.reset()
+
+    def set_pdc(self, tau, noise):
+        """Change the pdc lag time constant (s, 0: none) and noise (counts, std)."""
+        self.pdc_tau = float(tau)
+        self._pdc_alpha = 1.0 - np.exp(-self.dt / self.pdc_tau) if self.pdc_tau > 0.0 else 1.0
+        self._noise_scale[0] = float(noise)
+
+    def _pdc_force_term(self, F):
+        return self._S * np.tanh(F * self._g_over_S)
 
     def reset(self, force=None):
         self.f_prev = np.zeros(self.n) if force is None else np.array(force, float)
         self.hp = np.zeros(self.n)  # high-pass filter state (N)
+        self.pdc_lp = self._pdc_force_term(self.f_prev)  # lagged pdc term (counts), from the force at reset
 
     def step(self, force, contact_dir, rng):
         """One frame. force (n,) N >= 0; contact_dir (n, 3) unit vectors (any value where F = 0).
@@ -102,7 +115,11 @@ class BioTacModel:
         out = rng.standard_normal((self.n, 3 + N_PAC + N_ELECTRODES))
         out *= self._noise_scale
         out += self._base_row
-        out[:, 0] += self._S * np.tanh(F * self._g_over_S)
+        if self.pdc_tau > 0.0:
+            self.pdc_lp = self.pdc_lp + self._pdc_alpha * (self._pdc_force_term(F) - self.pdc_lp)
+            out[:, 0] += self.pdc_lp
+        else:
+            out[:, 0] += self._S * np.tanh(F * self._g_over_S)
         delta = (F - self.f_prev) * (1.0 / N_PAC)  # force change per pac sample
         hd = np.empty((self.n, 2))
         hd[:, 0] = self.hp

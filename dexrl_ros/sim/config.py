@@ -13,6 +13,7 @@ DEFAULTS = {
     "backend": "mujoco",
     "seed": 0,
     "control_dt": 0.01,
+    "command_latency": 0.0,
     "task": {
         "episode_steps": 100,
         "p_desired": 100.0,
@@ -59,6 +60,7 @@ DEFAULTS = {
         "electrode_gain": 120.0,
         "electrode_spread": 0.6,
         "electrode_noise": 3.0,
+        "pdc_tau": 0.0,
     },
     "kinematic": {
         "compression_opt": 0.003,
@@ -79,7 +81,55 @@ DEFAULTS = {
         "armature": 0.0005,
         "ik_iterations": 1,
         "settle_steps": 60,
+        "joint_friction": 0.0,
+        "joint_friction_static": 0.0,
+        "stribeck_velocity": 0.01,
+        "contact_timeconst": 0.01,
+        "noslip_iterations": 0,
     },
+    # per-episode domain randomisation (dexrl_ros.sim.dynamics): with enabled, every range that is
+    # not null is drawn uniformly at each reset; the object width has its own object.width_range
+    "randomise": {
+        "enabled": False,
+        "joint_friction": [0.0, 0.04],
+        "joint_friction_static": [0.0, 0.08],
+        "gain_scale": [0.7, 1.6],
+        "command_latency": [0.0, 0.02],
+        "pdc_tau": [0.0, 0.02],
+        "pdc_noise": [1.0, 3.0],
+        "object_mass": [0.02, 0.04],
+        "object_friction": [0.8, 1.5],
+        "contact_timeconst": None,
+    },
+}
+
+#: documented physical ranges of the dynamics options (also the bounds of their randomise ranges)
+DYNAMICS_LIMITS = {
+    "mujoco.joint_friction": (0.0, 0.2),  # N m (the Allegro's torque limit is ~0.7 N m)
+    "mujoco.joint_friction_static": (0.0, 0.3),  # N m
+    "mujoco.stribeck_velocity": (1e-4, 1.0),  # rad/s
+    "mujoco.contact_timeconst": (0.004, 0.1),  # s (>= 2 timesteps, MuJoCo's stability advice)
+    "mujoco.noslip_iterations": (0, 100),
+    "biotac.pdc_tau": (0.0, 0.1),  # s
+    "biotac.pdc_noise": (0.0, 50.0),  # counts
+    "object.mass": (1e-3, 2.0),  # kg
+    "object.friction": (0.05, 5.0),
+}
+#: command latency at most this many control periods
+MAX_LATENCY_PERIODS = 5
+#: PD gain scale (x kp and kv) bounds for randomise.gain_scale
+GAIN_SCALE_LIMITS = (0.1, 5.0)
+#: randomise key -> parameter whose limits bound its range ("gain_scale", "command_latency": own)
+RANDOMISE_KEYS = {
+    "joint_friction": "mujoco.joint_friction",
+    "joint_friction_static": "mujoco.joint_friction_static",
+    "gain_scale": None,
+    "command_latency": None,
+    "pdc_tau": "biotac.pdc_tau",
+    "pdc_noise": "biotac.pdc_noise",
+    "object_mass": "object.mass",
+    "object_friction": "object.friction",
+    "contact_timeconst": "mujoco.contact_timeconst",
 }
 
 BACKENDS = ("mujoco", "kinematic")
@@ -249,4 +299,47 @@ def validate(cfg):
         _num(cfg, m + key, lo=0.0)
     _num(cfg, m + "ik_iterations", lo=1, integer=True)
     _num(cfg, m + "settle_steps", lo=1, integer=True)
+    validate_dynamics(cfg)
+    return cfg
+
+
+def latency_periods(cfg, latency=None):
+    """Command latency (``command_latency`` s, or the given one) in whole control periods."""
+    value = cfg["command_latency"] if latency is None else latency
+    return int(round(float(value) / float(cfg["control_dt"])))
+
+
+def validate_dynamics(cfg):
+    """The dynamics options (docs/sim.md, "Dynamics"): physical ranges, latency in whole control
+    periods, static friction 0 (none) or at least the kinetic one, randomise ranges inside the
+    parameters' ranges."""
+    for path, (lo, hi) in DYNAMICS_LIMITS.items():
+        _num(cfg, path, lo=lo, hi=hi, integer=path.endswith("iterations"))
+    if cfg["mujoco"]["contact_timeconst"] < 2 * cfg["mujoco"]["timestep"]:
+        raise ValueError("configuration parameter 'mujoco.contact_timeconst' must be at least 2 x mujoco.timestep")
+    fk, fs = cfg["mujoco"]["joint_friction"], cfg["mujoco"]["joint_friction_static"]
+    if fs != 0.0 and fs < fk:
+        raise ValueError(
+            "configuration parameter 'mujoco.joint_friction_static' must be 0 (= joint_friction) or at least "
+            f"mujoco.joint_friction ({fk}), got {fs}")
+    dt = float(cfg["control_dt"])
+    lat = _num(cfg, "command_latency", lo=0.0, hi=MAX_LATENCY_PERIODS * dt + 1e-12)
+    if abs(lat / dt - round(lat / dt)) > 1e-6:
+        raise ValueError(f"configuration parameter 'command_latency' must be a whole number of control periods "
+                         f"({dt} s), got {lat}")
+    r = cfg["randomise"]
+    if not isinstance(r["enabled"], bool):
+        raise ValueError("configuration parameter 'randomise.enabled' must be true or false")
+    for key, param in RANDOMISE_KEYS.items():
+        if r[key] is None:
+            continue
+        a, b = _interval(cfg, "randomise." + key)
+        if key == "gain_scale":
+            lo, hi = GAIN_SCALE_LIMITS
+        elif key == "command_latency":
+            lo, hi = 0.0, MAX_LATENCY_PERIODS * dt + 1e-12
+        else:
+            lo, hi = DYNAMICS_LIMITS[param]
+        if a < lo or b > hi:
+            raise ValueError(f"configuration parameter 'randomise.{key}' must lie within [{lo}, {hi}], got {[a, b]}")
     return cfg

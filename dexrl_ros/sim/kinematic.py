@@ -101,7 +101,9 @@ class KinematicBackend(HandBackend):
     # --- interface -----------------------------------------------------------------------
     def reset(self, seed=None, object_width=None):
         self._seed(seed)
+        self._episode_dynamics(seed)
         self.object_width = self._draw_width(object_width)
+        self.dynamics["object_width"] = self.object_width
         t = self.cfg["task"]
         rng = self.rng
         dx0 = float(rng.uniform(*t["reset_dx_range"]))
@@ -123,7 +125,7 @@ class KinematicBackend(HandBackend):
         return obs
 
     def step(self, action):
-        m = self.ctrl.metric(action)
+        m = self.ctrl.metric(self._delayed(action))
         executed = self.gain * m + self.bias + self.noise * self.rng.standard_normal(2)
         self._k += 1
         if self._k >= self._ik_every:

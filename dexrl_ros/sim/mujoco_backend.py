@@ -14,6 +14,14 @@ with gravity off and the object pinned towards a random grip pressure in
 on, release the object, let it settle and correct the squeeze for a few periods. The simulated
 clock restarts at 0 after the reset.
 
+Dynamics options (:mod:`dexrl_ros.sim.dynamics`, applied at build time from the config and at
+each reset when randomised): PD gains (actuator gain/bias), joint dry friction (MuJoCo
+frictionloss with a stiff friction constraint, so that a sticking joint holds); with a static
+(breakaway) level above the kinetic one the frictionloss of every hand joint follows a Stribeck
+curve of its speed, updated before every physics sub-step -- the stick-slip model; BioTac contact
+solref; noslip iterations; object mass (inertia scaled with it) and friction (all geoms' sliding
+coefficient, as the config sets it).
+
 Should the physics ever become non-finite (not observed in the stability tests),
 :meth:`MujocoBackend.step` raises ``FloatingPointError``; a reset recovers.
 """
@@ -26,7 +34,8 @@ import numpy as np
 from . import hand_spec as hs
 from .backend import HandBackend, PinchController
 from .biotac import BioTacModel
-from .model import build_model
+from .dynamics import stribeck
+from .model import FRICTION_SOLIMP, FRICTION_SOLREF, build_model
 
 
 class MujocoBackend(HandBackend):
@@ -55,11 +64,52 @@ class MujocoBackend(HandBackend):
         self._obj_qadr = m.jnt_qposadr[self._obj_jnt]
         self._obj_dadr = m.jnt_dofadr[self._obj_jnt]
         self._size0 = m.geom_size[self._obj_geom].copy()
+        self._mass0 = float(m.body_mass[self._obj_body])
+        self._inertia0 = m.body_inertia[self._obj_body].copy()
+        ref = mujoco.MjSpec().default.joint  # MuJoCo's friction-constraint defaults (no joint friction)
+        self._friction_soft = (ref.solref_friction.copy(), ref.solimp_friction.copy())
+        mj = cfg["mujoco"]
+        self._stick = self._stick_params(mj["joint_friction"], mj["joint_friction_static"], mj["stribeck_velocity"])
         self._shape = cfg["object"]["shape"]
         self._renderer = None
         self._obs = None
         self.warnings = 0
         self.reset(seed=None)
+
+    # --- dynamics -----------------------------------------------------------------------
+    @staticmethod
+    def _stick_params(kinetic, static, v_s):
+        """(kinetic, static, v_s) when the joints stick-slip (static > kinetic), else None."""
+        return (float(kinetic), float(static), float(v_s)) if static > kinetic else None
+
+    def _apply_dynamics(self, values):
+        super()._apply_dynamics(values)
+        m = self.model
+        kp, kv = values["kp"], values["kv"]
+        m.actuator_gainprm[:, 0] = kp
+        m.actuator_biasprm[:, 1] = -kp
+        m.actuator_biasprm[:, 2] = -kv
+        fk, fs = values["joint_friction"], values["joint_friction_static"]
+        m.dof_frictionloss[self._dadr] = fk
+        if fk > 0.0 or fs > 0.0:
+            m.dof_solref[self._dadr] = FRICTION_SOLREF
+            m.dof_solimp[self._dadr] = FRICTION_SOLIMP
+        else:
+            m.dof_solref[self._dadr], m.dof_solimp[self._dadr] = self._friction_soft
+        self._stick = self._stick_params(fk, fs, values["stribeck_velocity"])
+        m.geom_solref[self._biotac_ids, 0] = values["contact_timeconst"]
+        m.opt.noslip_iterations = int(values["noslip_iterations"])
+        m.geom_friction[:, 0] = values["object_friction"]
+        mass = values["object_mass"]
+        if mass != float(m.body_mass[self._obj_body]):
+            m.body_mass[self._obj_body] = mass
+            m.body_inertia[self._obj_body] = self._inertia0 * (mass / self._mass0)
+            mujoco.mj_setConst(m, self.data)
+
+    def _update_friction(self):
+        """Stick-slip: every hand joint's frictionloss from its current speed (Stribeck curve)."""
+        fk, fs, v_s = self._stick
+        self.model.dof_frictionloss[self._dadr] = stribeck(np.abs(self.data.qvel[self._dadr]), fk, fs, v_s)
 
     # --- object -------------------------------------------------------------------------
     def _set_width(self, w):
@@ -136,7 +186,12 @@ class MujocoBackend(HandBackend):
     def _advance(self):
         d = self.data
         d.ctrl[:] = self.ctrl.q
-        mujoco.mj_step(self.model, d, nstep=self.n_sub)
+        if self._stick is None:
+            mujoco.mj_step(self.model, d, nstep=self.n_sub)
+        else:
+            for _ in range(self.n_sub):
+                self._update_friction()
+                mujoco.mj_step(self.model, d)
         self.time += self.control_dt
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             self.warnings += 1
@@ -145,7 +200,9 @@ class MujocoBackend(HandBackend):
     # --- interface ----------------------------------------------------------------------
     def reset(self, seed=None, object_width=None):
         self._seed(seed)
+        self._episode_dynamics(seed)
         w = self._draw_width(object_width)
+        self.dynamics["object_width"] = w
         m, d = self.model, self.data
         t = self.cfg["task"]
         rng = self.rng
@@ -193,6 +250,8 @@ class MujocoBackend(HandBackend):
         qa, da = self._obj_qadr, self._obj_dadr
         d.ctrl[:] = self.ctrl.q
         for _ in range(self.n_sub):
+            if self._stick is not None:
+                self._update_friction()
             mujoco.mj_step(m, d)
             d.qpos[qa : qa + 7] = pose
             d.qvel[da : da + 6] = 0.0
@@ -278,7 +337,7 @@ class MujocoBackend(HandBackend):
             self._advance()
 
     def step(self, action):
-        mm = self.ctrl.metric(action)
+        mm = self.ctrl.metric(self._delayed(action))
         self.ctrl.apply(mm)
         self._advance()
         return self._make_obs()
