@@ -13,3 +13,4 @@
     task_state_topic: task_state
     safety_topic: safety/status
     policy_topic: policy
+    hand_dynamics_topic: hand/dynamics   # the hand's dynamics per episode (drawn when randomised)

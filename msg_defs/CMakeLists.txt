@@ -19,6 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SafetyStatus.msg"
   "msg/EpisodeSummary.msg"
   "msg/LearnerProgress.msg"
+  "msg/HandDynamics.msg"
   "srv/ResetEpisode.srv"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )

@@ -1,8 +1,11 @@
 """``dexrl bag info``: what is in a bag, a run folder or a .mcap -- episodes, samples, topics and
-message counts, e-stops and their reasons, return per episode -- plus warnings and dropped data."""
+message counts, e-stops and their reasons, return per episode, the hand's dynamics per episode
+(hand/dynamics, dexrl_msgs/HandDynamics: drawn per episode under domain randomisation) -- plus
+warnings and dropped data."""
 
 from __future__ import annotations
 
+from ..sim import dynamics as sim_dynamics
 from .reader import Report, open_bags
 from .recorder import REASON_TEXT
 from .transitions import match_topic, transitions_from_task_states
@@ -11,7 +14,19 @@ SAFETY_REASONS = {0: "none", 1: "over_pressure", 2: "workspace", 3: "non_finite"
                   5: "stale", 6: "command_bounds", 7: "manual", 8: "monitor_lost"}
 
 
-def bag_info(path, task_state_topic="task_state", safety_topic="safety/status", report=None):
+def _episode_dynamics(records, episode_id):
+    """The HandDynamics record {name: value} in force for an episode (its own message when the bag
+    has one, else the latest), with 'randomised' and 'backend'; None when there is none."""
+    if not records:
+        return None
+    own = [m for m in records if int(m.episode_id) == int(episode_id)]
+    chosen = (own or records)[-1]
+    return {"values": sim_dynamics.from_message(chosen), "randomised": bool(chosen.randomised),
+            "backend": str(chosen.backend), "episode_id": int(chosen.episode_id)}
+
+
+def bag_info(path, task_state_topic="task_state", safety_topic="safety/status", report=None,
+             dynamics_topic=sim_dynamics.TOPIC):
     """A dict describing everything under ``path`` (see :func:`format_info`)."""
     report = report if report is not None else Report()
     bags = open_bags(path, report)
@@ -25,15 +40,18 @@ def bag_info(path, task_state_topic="task_state", safety_topic="safety/status", 
             out["bags"].append(b)
             ts_topic = match_topic(bag.topics, task_state_topic)
             sf_topic = match_topic(bag.topics, safety_topic)
+            dyn_topic = match_topic(bag.topics, dynamics_topic)
             if ts_topic is None:
                 report.warn(bag.path, f"no {task_state_topic} topic: episodes and returns unknown")
-            wanted = [t for t in (ts_topic, sf_topic) if t]
-            task_states, was_stopped = [], False
+            wanted = [t for t in (ts_topic, sf_topic, dyn_topic) if t]
+            task_states, dyn_msgs, was_stopped = [], [], False
             first_t = None
             for rec in bag.records(wanted):
                 first_t = rec.t_ns if first_t is None else first_t
                 if rec.topic == ts_topic:
                     task_states.append(rec.msg)
+                elif rec.topic == dyn_topic:
+                    dyn_msgs.append(rec.msg)
                 elif rec.topic == sf_topic:
                     m = rec.msg
                     key = (int(m.tripped_at.sec), int(m.tripped_at.nanosec), int(m.reason), str(m.signal))
@@ -55,11 +73,16 @@ def bag_info(path, task_state_topic="task_state", safety_topic="safety/status", 
             for e in t.episodes:
                 if single and e.end == "none":  # the collector's reason (e.g. aborted)
                     e.reason_text = bag.custom_data["dexrl.reason_text"]
+                try:
+                    dyn = _episode_dynamics(dyn_msgs, e.episode_id)
+                except ValueError as exc:
+                    report.warn(bag.path, f"{dynamics_topic}: {exc}")
+                    dyn = None
                 out["episodes"].append({
                     "bag": str(bag.path), "episode_id": e.episode_id, "task_states": e.task_states,
                     "samples": e.transitions, "return": e.episode_return, "end": e.end,
                     "reason": REASON_TEXT.get(e.reason, str(e.reason)) if e.end != "none" else "-",
-                    "reason_text": e.reason_text, "policy_ids": list(e.policy_ids)})
+                    "reason_text": e.reason_text, "policy_ids": list(e.policy_ids), "dynamics": dyn})
     out["warnings"] = list(report.warnings)
     out["dropped"] = dict(report.dropped)
     out["skipped"] = [str(p) for p in report.skipped]
@@ -90,6 +113,13 @@ def format_info(info) -> str:
             end_reason = e["reason_text"] or e["reason"]
             lines.append(f"  {e['episode_id']:>6} {e['task_states']:>6} {e['samples']:>7} {e['return']:>12.4f}"
                          f"  {e['end']:<10} {end_reason:<17} {','.join(e['policy_ids'])}")
+    with_dyn = [e for e in info["episodes"] if e.get("dynamics")]
+    if with_dyn:
+        lines.append("hand dynamics per episode (hand/dynamics):")
+        for e in with_dyn:
+            d = e["dynamics"]
+            how = "randomised" if d["randomised"] else "config"
+            lines.append(f"  {e['episode_id']:>6} {how}: " + ", ".join(sim_dynamics.describe(d["values"])))
     ends = {}
     for e in info["episodes"]:
         if e["end"] == "terminal":

@@ -41,9 +41,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from dexrl_msgs.msg import BioTac, BioTacArray, FingertipCommand, FingertipState, SafetyStatus
+from dexrl_msgs.msg import HandDynamics
 from dexrl_msgs.srv import ResetEpisode
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
+from dexrl_ros.sim import dynamics as sim_dynamics
 from dexrl_ros.sim import hand_spec, task
 from dexrl_ros.sim.backend import make_backend
 from dexrl_ros.sim.config import load_config
@@ -128,6 +130,7 @@ class HandDriver(Node):
         self.pub_clock = (
             self.create_publisher(ClockMsg, "/clock", 10) if (self.lockstep and p["publish_clock"]) else None
         )
+        self.pub_dynamics = self.create_publisher(HandDynamics, sim_dynamics.TOPIC, common.QOS_LATCHED)
         self.create_subscription(FingertipCommand, common.TOPIC_COMMAND, self._on_command, common.QOS_STREAM)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_status, common.QOS_LATCHED)
         self.create_service(ResetEpisode, common.SRV_HAND_RESET, self._on_reset)
@@ -138,6 +141,7 @@ class HandDriver(Node):
         else:
             self.create_timer(1.0 / p["rate"], self._on_tick)
         self._publish_frame()
+        self._publish_dynamics(0)
         self.get_logger().info(
             f"hand driver up: backend={p['backend']}, {p['timing_mode']}, object width {self.obs.object_width * 1000:.1f} mm"
         )
@@ -260,6 +264,7 @@ class HandDriver(Node):
         self._check_own_limits()
         self.pending = None
         self._publish_frame()
+        self._publish_dynamics(request.episode_id)
         response.success = not self.own_stop
         response.message = self.own_stop or f"episode {request.episode_id}: reset"
         response.object_width = float(self.obs.object_width)
@@ -267,6 +272,13 @@ class HandDriver(Node):
         return response
 
     # -- outputs -------------------------------------------------------------------------------
+    def _publish_dynamics(self, episode_id):
+        """Latched hand/dynamics after a reset: the episode's dynamics (drawn when randomised)."""
+        msg = sim_dynamics.fill_message(HandDynamics(), self.hand.dynamics, self.hand.name,
+                                        self.hand.dynamics_randomised, episode_id, self.seq)
+        msg.header.stamp, msg.header.frame_id = self._stamp(), self.params["frame_id"]
+        self.pub_dynamics.publish(msg)
+
     def _stamp(self):
         if self.lockstep:
             return Time(nanoseconds=int(round(self.sim_time * 1e9))).to_msg()

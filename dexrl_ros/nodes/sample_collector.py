@@ -30,6 +30,7 @@ TOPIC_PARAMS = {
     "task_state_topic": (TOPIC_TASK_STATE, "dexrl_msgs/msg/TaskState", False),
     "safety_topic": (TOPIC_SAFETY, "dexrl_msgs/msg/SafetyStatus", True),
     "policy_topic": (TOPIC_POLICY, "dexrl_msgs/msg/PolicyParams", True),
+    "hand_dynamics_topic": ("hand/dynamics", "dexrl_msgs/msg/HandDynamics", True),  # dexrl_ros.sim.dynamics.TOPIC
 }
 
 PARAMS = (

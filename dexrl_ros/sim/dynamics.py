@@ -186,6 +186,23 @@ def from_message(msg):
     return dict(zip(names, values))
 
 
+def write_randomised_config(path, source=None):
+    """Write a complete sim YAML with ``randomise.enabled: true`` (ranges of ``source``, default
+    the shipped config) to ``path``; returns the path. What ``dexrl demo --randomise`` gives the
+    hand driver."""
+    import yaml
+
+    from .config import load_config
+
+    cfg = load_config(source)
+    cfg["randomise"]["enabled"] = True
+    with open(path, "w") as fh:
+        fh.write("# written by dexrl_ros.sim.dynamics.write_randomised_config: per-episode domain randomisation on\n")
+        yaml.safe_dump(cfg, fh, sort_keys=False)
+    return path
+
+
 def describe(values):
-    """One line per parameter: 'name = value unit' (what `dexrl bag info` prints)."""
-    return [f"{n} = {values[n]:.6g} {UNITS[n]}" for n in PARAMS if n in values]
+    """One entry per parameter: 'name = value unit' (no unit for dimensionless ones), as `dexrl bag
+    info` prints them."""
+    return [f"{n} = {values[n]:.6g}" + ("" if UNITS[n] == "1" else f" {UNITS[n]}") for n in PARAMS if n in values]

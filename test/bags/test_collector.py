@@ -105,7 +105,8 @@ def test_collector_writes_episode_bags(rclpy_context, ros_env, tmp_path):
                 totals[t] = totals.get(t, 0) + i.count
             assert bag.topics["/policy"].count == 1 and bag.topics["/safety/status"].count == 1, name
     assert report.warnings == []
-    assert totals == dict(published, **{"/policy": 3, "/safety/status": 3})
+    # hand/dynamics: recorded (a channel in every bag), nothing was published on it here
+    assert totals == dict(published, **{"/policy": 3, "/safety/status": 3, "/hand/dynamics": 0})
     # rosbags
     with Bag(run / "episode_000000", report) as bag:
         ts = [r.msg for r in bag.records(["/task_state"])]
