@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "dexrl_ros.demo",  # dexrl demo
     "dexrl_ros.faults.commands",  # dexrl faults run
     "dexrl_ros.evaluate",  # dexrl evaluate
+    "dexrl_ros.robustness",  # dexrl robustness
 )
 
 

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from dexrl_ros import launcher, plots
+from dexrl_ros.sim.dynamics import write_randomised_config
 
 
 def register(subparsers):
@@ -24,6 +25,8 @@ def register(subparsers):
     p.add_argument("--max-iterations", type=int, default=0, help="iteration cap (0: the config's)")
     p.add_argument("--samples-per-iteration", type=int, default=0, help="(0: the config's 2000)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--randomise", action="store_true",
+                   help="per-episode domain randomisation of the hand (config/sim.yaml randomise ranges)")
     p.set_defaults(func=run)
 
 
@@ -55,7 +58,8 @@ def run(args):
         learner.append(f"samples_per_iteration:={args.samples_per_iteration}")
         executor.append(f"samples_per_policy:={args.samples_per_iteration}")
     overrides = {
-        "hand_driver": [f"backend:={args.backend}", "timing_mode:=lockstep", f"seed:={args.seed}"],
+        "hand_driver": [f"backend:={args.backend}", "timing_mode:=lockstep", f"seed:={args.seed}"]
+        + ([f"sim_config:={write_randomised_config(out / 'sim_randomised.yaml')}"] if args.randomise else []),
         "sample_collector": [f"output_dir:={out}", "run_name:=episodes"],
         "learner": learner,
         "policy_executor": executor,

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dexrl_ros import oscillation
-from dexrl_ros.execution import EpisodeRunner, Observation
+from dexrl_ros.execution import REASON_ABORTED, EpisodeRunner, Observation
 from dexrl_ros.learning.policy import GaussianPolicy
 from dexrl_ros.sim import task
 from dexrl_ros.sim.backend import make_backend
@@ -26,6 +26,8 @@ from dexrl_ros.sim.config import load_config
 
 #: steps at the end of an episode its end numbers are averaged over
 TAIL = 20
+#: the end of an episode whose reset left the hand in a terminal state (no step was taken)
+INVALID_START = "invalid_start"
 
 
 def run_episode(hand, runner, episode, seed, width=None, keep_trace=False):
@@ -46,6 +48,8 @@ def run_episode(hand, runner, episode, seed, width=None, keep_trace=False):
                 rewards.append(s.reward)
             if s.terminal or s.truncated:
                 end = "none" if s.truncated else task.REASONS.get(int(s.reason), str(int(s.reason)))
+            if s.reason == REASON_ABORTED and s.step == 0:
+                end = INVALID_START
             tail.append((abs(s.state_raw[0] - s.dx_desired), abs(s.state_raw[1])))
         if res.episode_over:
             break
@@ -68,7 +72,7 @@ def run_episode(hand, runner, episode, seed, width=None, keep_trace=False):
     return rec
 
 
-def summarise(records, width):
+def summarise(records, width, invalid_starts=0):
     """The row of one width from its per-episode records."""
     ends = Counter(r["end"] for r in records if r["end"] != "none")
     rms = [r["oscillation"]["rms_hp"] for r in records if np.isfinite(r["oscillation"]["rms_hp"])]
@@ -76,7 +80,7 @@ def summarise(records, width):
     sc = [r["oscillation"]["sign_changes_per_s"] for r in records if np.isfinite(r["oscillation"]["sign_changes_per_s"])]
     n_rewards = sum(r["rewards"] for r in records)
     return {
-        "width": float(width), "episodes": len(records),
+        "width": float(width), "episodes": len(records), "invalid_starts": int(invalid_starts),
         "mean_reward": float(sum(r["reward"] * r["rewards"] for r in records if r["rewards"]) / max(1, n_rewards)),
         "mean_steps": float(np.mean([r["steps"] for r in records])),
         "terminations": dict(ends), "terminated": int(sum(ends.values())), "estops": int(ends.get("over_pressure", 0)),
@@ -97,7 +101,10 @@ def evaluate(policy, backend="kinematic", widths=(None,), episodes=10, explore=F
     oscillating (episodes judged so), rms_hp (mean) / rms_hp_max, dominant_hz (median),
     sign_changes_per_s (mean), abs_dx_error_mm and abs_p_tilde (means over the last TAIL steps).
     keep_episodes adds the per-episode records ("episode_records"), keep_traces their traces.
-    Episode k is reset with seed ``seed * 1000 + k`` (the same hand and start for every policy)."""
+    Episodes are reset with seeds ``seed * 1000 + k``, k = 0, 1, ...: the same hands and starts for
+    every policy. A reset that leaves the hand in a terminal state (the reset's grip above the
+    emergency level, say) is no episode of the policy: it is counted in invalid_starts and the
+    next seed is taken, until ``episodes`` episodes ran."""
     cfg = load_config(sim_config, backend=backend)
     hand = make_backend(backend, cfg)
     rows = []
@@ -105,8 +112,17 @@ def evaluate(policy, backend="kinematic", widths=(None,), episodes=10, explore=F
         for width in widths:
             runner = EpisodeRunner(cfg, explore=explore, seed=seed)
             runner.set_policy(policy)
-            recs = [run_episode(hand, runner, ep, seed * 1000 + ep, width, keep_traces) for ep in range(episodes)]
-            row = summarise(recs, width if width is not None else cfg["object"]["width"])
+            recs, invalid, k = [], 0, 0
+            while len(recs) < episodes:
+                if k >= 2 * episodes + 10:
+                    raise ValueError(f"evaluate: {invalid} of {k} resets left the hand in a terminal state")
+                rec = run_episode(hand, runner, len(recs), seed * 1000 + k, width, keep_traces)
+                k += 1
+                if rec["end"] == INVALID_START:
+                    invalid += 1
+                else:
+                    recs.append(rec)
+            row = summarise(recs, width if width is not None else cfg["object"]["width"], invalid)
             if keep_episodes or keep_traces:
                 row["episode_records"] = recs
             rows.append(row)
