@@ -9,6 +9,8 @@
   hand's measured avg(p) over the tip distance.
 - ``dexrl sim widths [--backend ...] [--policy pcontrol|random|hold] [--episodes N]
   [--widths 20,25,...]``: one fixed policy on several object widths (returns, end reasons).
+- ``dexrl sim stickslip [--out PNG]``: the stick-slip trace -- a slow grip ramp on the ideal hand,
+  with sliding joint friction, and with breakaway friction above it.
 """
 
 import os
@@ -47,6 +49,10 @@ def register(subparsers):
     wd.add_argument("--seed", type=int, default=0)
     wd.add_argument("--config", default=None)
     wd.set_defaults(func=cmd_widths)
+    ss = sub.add_parser("stickslip", help="stick-slip trace: a slow grip ramp with and without joint friction")
+    ss.add_argument("--out", default="sim_stick_slip.png")
+    ss.add_argument("--seed", type=int, default=1)
+    ss.set_defaults(func=cmd_stickslip)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -119,4 +125,13 @@ def cmd_trace(args):
         print(f"dexrl sim trace: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {args.out} ({summary})")
+    return 0
+
+
+def cmd_stickslip(args):
+    from .render import stick_slip_png
+
+    _mkdir_for(args.out)
+    note = stick_slip_png(args.out, seed=args.seed)
+    print(f"wrote {args.out} (largest pressure step per period, counts: {note})")
     return 0

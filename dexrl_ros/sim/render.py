@@ -253,3 +253,51 @@ def pressure_curve_png(path, config=None, seed=0):
         f"{len(rec)} MuJoCo points, measured d {1000 * rec[:, 0].min():.1f}..{1000 * rec[:, 0].max():.1f} mm, "
         f"commanded d {1000 * rec[:, 3].min():.1f}..{1000 * rec[:, 3].max():.1f} mm, model d0 {1000 * d0:.1f} mm"
     )
+
+
+def stick_slip_png(path, seed=1, steps=160, rate=0.004, friction=(0.03, 0.06)):
+    """The stick-slip trace: the grip closes slowly (``rate`` normalised units of dz per step,
+    0.02 mm) for half of ``steps`` and opens again, on the ideal hand, with sliding friction only,
+    and with breakaway above sliding friction (``friction`` = (sliding, breakaway) N m). Top: avg(p);
+    bottom: the fastest of the index and thumb joints (rad/s): zero while they stick. Returns a note
+    with the largest pressure step per period."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .mujoco_backend import MujocoBackend
+
+    fk, fs = friction
+    cases = (("ideal joints (no friction)", {}, "0.5"),
+             (f"sliding friction {fk} N m only", {"mujoco": {"joint_friction": fk}}, "tab:blue"),
+             (f"stick-slip: sliding {fk}, breakaway {fs} N m", {"mujoco": {"joint_friction": fk, "joint_friction_static": fs}},
+              "tab:red"))
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.6), sharex=True)
+    jumps = {}
+    for label, over, color in cases:
+        hand = MujocoBackend(load_config(over))
+        hand.reset(seed=seed)
+        dofs = hand._dadr[[0, 1, 2, 3, 12, 13, 14, 15]]
+        p, v, t = [], [], []
+        for k in range(steps):
+            obs = hand.step([0.0, -rate if k < steps // 2 else rate])
+            p.append(task.avg_pressure(obs.pressure))
+            v.append(float(np.max(np.abs(hand.data.qvel[dofs]))))
+            t.append(obs.time)
+        hand.close()
+        jumps[label] = float(np.max(np.abs(np.diff(p))))
+        axes[0].plot(t, p, color=color, lw=1.2, label=f"{label} (largest step {jumps[label]:.0f} counts)")
+        axes[1].plot(t, v, color=color, lw=1)
+    axes[0].axvline(t[steps // 2], color="k", ls=":", lw=0.8)
+    axes[0].set_ylabel("avg(p) (counts)")
+    axes[0].legend(fontsize=7, loc="upper left")
+    axes[1].set_ylabel("fastest index/thumb joint (rad/s)")
+    axes[1].set_yscale("log")
+    axes[1].set_ylim(1e-5, 1.0)
+    axes[1].set_xlabel(f"time (s): closing {rate * 5:.2g} mm/step, then opening")
+    fig.suptitle("Stick-slip: the same slow grip ramp on the MuJoCo hand", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return ", ".join(f"{k}: {v:.0f}" for k, v in jumps.items())
