@@ -87,8 +87,8 @@ mujoco:
 # object.width_range. These ranges are the ones the randomised policy of docs/results.md trained on.
 randomise:
   enabled: false
-  joint_friction: [0.0, 0.04]         # N m
-  joint_friction_static: [0.0, 0.08]  # N m (raised to joint_friction when drawn below it)
+  joint_friction: [0.0, 0.02]         # N m
+  joint_friction_static: [0.0, 0.04]  # N m (raised to joint_friction when drawn below it)
   gain_scale: [0.7, 1.6]              # x mujoco.kp and mujoco.kv together
   command_latency: [0.0, 0.02]        # s, drawn as a whole number of control periods
   pdc_tau: [0.0, 0.02]                # s

@@ -25,7 +25,7 @@ import numpy as np
 
 SETTLE_S = 0.3
 HIGHPASS_HZ = 2.0
-THRESHOLD_RMS = 0.1
+THRESHOLD_RMS = 0.18
 ACTION_DEADBAND = 0.002
 #: fewer hold-phase samples than this: the measure is not computed (nan, not oscillating)
 MIN_SAMPLES = 10

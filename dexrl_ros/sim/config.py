@@ -91,8 +91,8 @@ DEFAULTS = {
     # not null is drawn uniformly at each reset; the object width has its own object.width_range
     "randomise": {
         "enabled": False,
-        "joint_friction": [0.0, 0.04],
-        "joint_friction_static": [0.0, 0.08],
+        "joint_friction": [0.0, 0.02],
+        "joint_friction_static": [0.0, 0.04],
         "gain_scale": [0.7, 1.6],
         "command_latency": [0.0, 0.02],
         "pdc_tau": [0.0, 0.02],
