@@ -68,9 +68,14 @@ GOAL_ABS_P = 0.1
 
 # --- training -------------------------------------------------------------------------------------
 
-def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides=None, log=None):
+def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides=None, log=None,
+                 state_transform=None):
     """One seeded in-process run of the learner (chapter-4 settings). Returns (policy, history)
-    with history = [(average reward of the batch, lambda)] per iteration."""
+    with history = [(average reward of the batch, lambda)] per iteration. ``state_transform(s,
+    previous action)`` replaces the state the learner sees (a diagnostic: tools/prev_action_state.py)."""
+    def tf(state, prev):
+        return state if state_transform is None else state_transform(state, prev)
+
     from dexrl_ros.sim.env import PinchStabilizeEnv
     from dexrl_ros.training import LearnerSession, learner_settings
 
@@ -84,12 +89,13 @@ def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides
         while not session.converged and session.iteration < max_iterations:
             policy = session.policy
             s, _ = env.reset(seed=int(rng.integers(2**31 - 1)), options={"dx_desired": 0.0})
-            s = s.astype(float)
+            s = tf(s.astype(float), np.zeros(2))
             a = np.ravel(policy.sample(s, rng))
             rows = []
             while True:
                 s2, r, terminal, truncated, _ = env.step(a)
-                s2 = s2.astype(float)
+                bound = env.cfg["task"]["action_bound"]
+                s2 = tf(s2.astype(float), np.clip(a, -bound, bound))
                 a2 = np.zeros(2) if terminal else np.ravel(policy.sample(s2, rng))
                 rows.append((s, a, r, s2, a2, terminal))
                 if terminal or truncated:
@@ -267,6 +273,7 @@ def _write_outputs(out, policies, rows, results, cal, info):
 
     robustness_plots.calibration_png(out / "oscillation_calibration.png", cal)
     robustness_plots.failing_surviving_png(out / "episode_failing_surviving.png", rows)
+    robustness_plots.worst_episode_png(out / "episode_randomised_worst_combined.png", rows)
 
 
 # --- CLI ------------------------------------------------------------------------------------------

@@ -27,14 +27,15 @@ def _finish(fig, axes, title, p_d=100.0):
     axes[0].axhline(p_d, color="g", ls="--", lw=0.8)
     axes[0].set_ylabel("avg(p) (counts)")
     axes[0].legend(fontsize=7, loc="upper right")
-    axes[1].axhline(oscillation.THRESHOLD_RMS, color="r", ls=":", lw=0.8)
+    axes[1].axhline(oscillation.THRESHOLD_RMS, color="r", ls=":", lw=0.8, label="+- the threshold (on its RMS)")
     axes[1].axhline(-oscillation.THRESHOLD_RMS, color="r", ls=":", lw=0.8)
+    axes[1].legend(fontsize=7, loc="upper right")
     axes[1].set_ylabel(f"p~ high-passed\n({oscillation.HIGHPASS_HZ:g} Hz)")
     axes[2].set_ylabel("grip action a2")
     axes[3].set_ylabel("dx (mm)")
     axes[3].set_xlabel("time since reset (s)")
     for ax in axes:
-        ax.axvspan(0, oscillation.SETTLE_S, color="0.92", lw=0)
+        ax.axvspan(0, oscillation.SETTLE_S, color="0.92", lw=0)  # not part of the hold phase
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
 
@@ -87,3 +88,22 @@ def failing_surviving_png(path, rows, failing="kinematic", surviving="randomised
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return cond, i
+
+
+def worst_episode_png(path, rows, policy="randomised", condition="combined"):
+    """The policy's worst episode (largest rms) on a condition, with the other policies on the same
+    episode: where the randomised policy itself falls short."""
+    recs = rows[policy][condition]["episode_records"]
+    i = max(range(len(recs)), key=lambda k: np.nan_to_num(recs[k]["oscillation"]["rms_hp"], nan=9.0))
+    plt = _plt()
+    fig, axes = plt.subplots(4, 1, figsize=(7.5, 7.0), sharex=True)
+    colors = {"kinematic": "tab:red", "nominal": "tab:orange", "randomised": "tab:blue"}
+    for pol in rows:
+        r = rows[pol][condition]["episode_records"][i]
+        o = r["oscillation"]
+        _trace_axes(axes, r["trace"], f"{pol} policy: end {r['end']}, rms {o['rms_hp']:.2f}, |p~| end "
+                    f"{r['abs_p_end']:.2f}", colors.get(pol, "k"))
+    _finish(fig, axes, f"Held-out condition '{condition}', episode {i}: the {policy} policy's worst")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return i
