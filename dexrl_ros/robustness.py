@@ -188,7 +188,8 @@ def cell(row):
             "oscillating": row["oscillating"], "reward": round(row["mean_reward"], 5),
             "abs_p": round(row["abs_p_tilde"], 4), "abs_dx_mm": round(row["abs_dx_error_mm"], 3),
             "rms_hp": round(row["rms_hp"], 4), "rms_hp_max": round(row["rms_hp_max"], 4),
-            "dominant_hz": round(row["dominant_hz"], 2), "sign_changes_per_s": round(row["sign_changes_per_s"], 2)}
+            "dominant_hz": round(row["dominant_hz"], 2), "sign_changes_per_s": round(row["sign_changes_per_s"], 2),
+            "ends": dict(row["terminations"])}
 
 
 def evaluate_policies(policies, episodes, conditions=None, keep_traces=False):
@@ -216,8 +217,8 @@ def verdicts(results):
 
 def _table(results):
     conds = list(next(iter(results.values())))
-    lines = ["| policy | condition | reward/sample | terminations (e-stops) | oscillating | |p~| end | "
-             "|dx - dx_d| end (mm) | rms high-passed p~ (max) | dominant Hz | grip reversals/s |",
+    lines = ["| policy | condition | reward/sample | terminations (e-stops) | oscillating | \\|p̃\\| end | "
+             "\\|Δx − Δx_d\\| end (mm) | rms high-passed p̃ (max) | dominant Hz | grip reversals/s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for pol, row in results.items():
         for c in conds:

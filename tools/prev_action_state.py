@@ -8,6 +8,11 @@ learner and its settings are unchanged -- and evaluates it on the study's condit
 episodes (reset seeds, skipped invalid starts), mean actions, and the same measures.
 
     .venv/bin/python tools/prev_action_state.py --seed 1 --episodes 50
+    .venv/bin/python tools/prev_action_state.py --state thesis --set bandwidth=1.5   # another variant
+
+``--state thesis`` keeps the thesis's state (then the numbers are those of `dexrl robustness`'s
+randomised policy up to the last digits: this loop reads the end |p~| one frame later);
+``--set KEY=YAML`` overrides a learner setting.
 """
 
 import argparse
@@ -15,6 +20,7 @@ import json
 import sys
 
 import numpy as np
+import yaml
 
 from dexrl_ros import oscillation, robustness
 from dexrl_ros.sim import task
@@ -30,7 +36,11 @@ def with_prev_action(state, prev):
     return s
 
 
-def evaluate(policy, condition, episodes):
+def thesis_state(state, prev):
+    return np.array(state, float)
+
+
+def evaluate(policy, condition, episodes, transform=with_prev_action):
     cfg = load_config(robustness.CONDITIONS[condition])
     env = PinchStabilizeEnv(backend="mujoco", config=cfg)
     recs, k = [], 0
@@ -42,7 +52,7 @@ def evaluate(policy, condition, episodes):
             if ev["code"] != task.NONE:
                 continue  # an invalid start, skipped as dexrl evaluate does
             env._step = 0
-            s = with_prev_action(ev["state"], np.zeros(2))
+            s = transform(ev["state"], np.zeros(2))
             pts, ps, a2s, rewards, tail, end = [], [], [], [], [], "none"
             for _ in range(cfg["task"]["episode_steps"]):
                 a = np.ravel(policy.mean(s[None, :]))
@@ -53,7 +63,7 @@ def evaluate(policy, condition, episodes):
                 rewards.append(r)
                 ev = {"raw_state": info["raw_state"], "avg_pressure": info["avg_pressure"]}
                 tail.append(abs(info["raw_state"][1]))
-                s = with_prev_action(s2, np.clip(a, -0.1, 0.1))
+                s = transform(s2, np.clip(a, -0.1, 0.1))
                 if term:
                     end = info["reason"]
                     break
@@ -70,11 +80,18 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--state", choices=("prev_action", "thesis"), default="prev_action")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML", help="override a learner key")
     args = ap.parse_args(argv)
+    overrides = {}
+    for kv in args.set:
+        key, _, value = kv.partition("=")
+        overrides[key] = yaml.safe_load(value)
+    transform = with_prev_action if args.state == "prev_action" else thesis_state
     policy, hist = robustness.train_policy("mujoco", {"randomise": {"enabled": True}}, args.seed,
-                                           state_transform=with_prev_action)
+                                           learner_overrides=overrides, state_transform=transform)
     print(f"trained: {len(hist)} iterations, batch rewards " + " ".join(f"{r:.3f}" for r, _ in hist), flush=True)
-    res = {c: evaluate(policy, c, args.episodes) for c in robustness.CONDITIONS}
+    res = {c: evaluate(policy, c, args.episodes, transform) for c in robustness.CONDITIONS}
     for c, r in res.items():
         print(f"{c:14s} {r}", flush=True)
     print(json.dumps(res))

@@ -50,3 +50,15 @@ def test_pressure_curve_and_width_sweep(tmp_path):
     assert "20.0" in res.stdout and "40.0" in res.stdout
     res = _run(["widths", "--backend", "kinematic", "--widths", "80"], tmp_path)
     assert res.returncode == 2 and "object_width" in res.stderr
+
+
+def test_stick_slip_trace_writes_png_and_shows_the_jumps(tmp_path):
+    import re
+
+    out = tmp_path / "stickslip.png"
+    res = _run(["stickslip", "--out", str(out)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert _is_png(out)
+    jumps = [float(x) for x in re.findall(r": (\d+(?:\.\d+)?)", res.stdout.split("counts:")[1])]
+    ideal, sliding, stick = jumps
+    assert stick > 3 * ideal and stick > 2 * sliding, res.stdout
