@@ -76,13 +76,15 @@ def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides
     def tf(state, prev):
         return state if state_transform is None else state_transform(state, prev)
 
-    from dexrl_ros.sim.env import PinchStabilizeEnv
+    from dexrl_ros.sim.env import make_env
     from dexrl_ros.training import LearnerSession, learner_settings
 
     cfg, spi, _ = learner_settings(None, "stabilisation")
     cfg = dict(cfg, **(learner_overrides or {}), seed=seed)
     session = LearnerSession(cfg, spi, run_id=f"{backend}_seed{seed}")
-    env = PinchStabilizeEnv(backend=backend, config=load_config(sim_config))
+    # TimeLimit (Gymnasium's convention) ends the episodes at task.episode_steps
+    env = make_env(backend=backend, config=load_config(sim_config))
+    bound = env.unwrapped.cfg["task"]["action_bound"]
     rng = np.random.default_rng(seed + 100)
     history, episode = [], 0
     try:
@@ -94,7 +96,6 @@ def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides
             rows = []
             while True:
                 s2, r, terminal, truncated, _ = env.step(a)
-                bound = env.cfg["task"]["action_bound"]
                 s2 = tf(s2.astype(float), np.clip(a, -bound, bound))
                 a2 = np.zeros(2) if terminal else np.ravel(policy.sample(s2, rng))
                 rows.append((s, a, r, s2, a2, terminal))
