@@ -126,8 +126,10 @@ def test_live_collector_records_the_qos_it_subscribes_with(rclpy_context, ros_en
         probe.close()
     assert rc == 0, collector.log_path.read_text()
     got = _metadata_qos(bag)
-    assert set(got) == set(EXPECTED)
-    for topic, (rel, dur, depth) in EXPECTED.items():
+    # the live collector also records the hand's dynamics (latched, newer than the reference bag)
+    expected = dict(EXPECTED, **{"/hand/dynamics": ("reliable", "transient_local", 1)})
+    assert set(got) == set(expected)
+    for topic, (rel, dur, depth) in expected.items():
         (p,) = got[topic]
         _check_profile(p)
         assert (p["reliability"], p["durability"], p["depth"]) == (rel, dur, depth), topic
