@@ -91,18 +91,23 @@ class PolicyIteration:
         """Samples kept for the next improvement step (bounded by reps_max_samples)."""
         return len(self._batch)
 
-    def add_samples(self, s, a, r, s_next, a_next, terminal=None):
+    def add_samples(self, s, a, r, s_next, a_next, terminal=None, improve=True):
         """Accumulate a batch (eq 3.2) and keep it for the next improvement step.
 
         s, s_next (N, Ds); a, a_next (N, da); r (N,); terminal (N,) bool (phi' = 0 where True).
         The learner's seeded RNG splits the rows train/test for the lambda search; features are
         evaluated chunk-wise, so memory does not grow with N beyond the inputs.
+        ``improve=False``: LSTD only -- samples not drawn from the current policy (a fleet's
+        stragglers) join A_hat, b_hat but not the improvement step's batch, and do not count as
+        pending.
         """
         b = check_transitions(s, a, r, s_next, a_next, terminal, self.state_features.dim, self.action_features.dim)
         n = b["r"].size
         frac = self.accumulator.test_fraction
         is_test = self.rng.random(n) < frac if frac > 0 else np.zeros(n, dtype=bool)
         self.accumulator.add_transitions(self.q_features, b, is_test, self.config["chunk_size"])
+        if not improve:
+            return
         self._batch.add(b)
         self._reward_sum += float(b["r"].sum())
         self._reward_count += n
