@@ -26,6 +26,7 @@ is bounded by the subscriptions' depth, so a flood of its inputs cannot silence 
 
 import os
 import sys
+import threading
 import time
 
 import numpy as np
@@ -97,6 +98,7 @@ class SafetyMonitor(Node):
         # names this monitor's status stream: the driver refuses commands for a while whenever the
         # stream switches incarnation (a second live monitor in the domain, or a restart)
         self.incarnation = int.from_bytes(os.urandom(8), "little") or 1
+        self._publish_lock = threading.Lock()
         self.judged = -1  # newest frame whose parts have all been judged
         self.trip_stamp = None  # wall-clock stamp of the latched trip (None: not stopped)
         if p["start_stopped"]:
@@ -227,6 +229,10 @@ class SafetyMonitor(Node):
 
     # -- outputs -------------------------------------------------------------------------------
     def _publish(self):
+        with self._publish_lock:  # seq counts up on the wire, also if callbacks run in threads (lockstep.py)
+            self._publish_locked()
+
+    def _publish_locked(self):
         j = self.judge
         self.status_seq += 1
         msg = SafetyStatus()
