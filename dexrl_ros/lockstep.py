@@ -155,7 +155,7 @@ class CommandGate:
         prev, self.status = self.status, st
         if prev is None:  # the first status: trusted once it has been the only stream for the hold
             self.stream_switch = Block(reasons.MONITOR_LOST, f"first safety status (monitor incarnation "
-                                                             f"{st.incarnation:#x}): no command for {self.stream_hold:g} s")
+                                       f"{st.incarnation:#x}): no command for {self.stream_hold:g} s")
             self.stream_switch_at = st.received
             return
         if st.incarnation != prev.incarnation:
