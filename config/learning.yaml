@@ -39,6 +39,8 @@ toy_policy_iteration:
     kl_bound: 0.1                  # epsilon (REPS)
     regularisation: fixed          # "LSTD is used without regularisation"
     lambda_fixed: 1.0e-6
+    ridge: 1.0e-6                  # ridge of the eq 2.20 mean fit (our choice; the thesis has none). It
+                                   # sets most of the AC-REPS level of Fig 3.4 (docs/results.md)
     epsilon_greedy: 0.1            # exploration probability (our choice; the thesis does not say)
     max_iterations: 30             # (our choice)
     sigma_trace_tol: 1.0e-6        # (our choice)
@@ -64,6 +66,7 @@ stabilisation:
     bandwidth_reading: std         # eq 2.6 as sigma (see docs/learning.md); "variance" = as written
     gamma: 0.7
     kl_bound: 0.1
+    ridge: 1.0e-6                  # ridge of the eq 2.20 mean fit (our choice; the thesis has none)
     regularisation: search
     lambda_log10_bounds: [-6.0, 4.0]
     test_fraction: 0.5
@@ -74,7 +77,8 @@ stabilisation:
     sigma_trace_tol: 1.0e-4        # "tr(Σ) ≈ 0": 0.5% of tr(Σ0) = 0.02 (our choice; reached after ≈10
                                    # iterations on the kinematic hand, in-process measurement)
     reps_max_samples: 20000
-  steps_per_episode: 100
+  steps_per_episode: 100           # the thesis's table; not read by the graph: the executor's episode
+                                   # length is sim.yaml's task.episode_steps
   samples_per_iteration: 2000      # |D_train| = 2000
-  W_s: 1.0
-  W_a: 100.0
+  # The reward of this task (eq 4.2: W_s = diag(1, 1), W_a = diag(100, 100)) is computed by the
+  # executor from sim.yaml's task.w_state / task.w_action -- one place; W_s / W_a are not set here.

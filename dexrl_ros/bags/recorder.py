@@ -17,6 +17,10 @@ episode (see :mod:`dexrl_ros.bags.writer`). Episode boundaries come from the tas
   executor's task-state history (TRANSIENT_LOCAL), which repeats the episodes the crashed
   collector had finished. Episodes it had not finished (the open one, those run while no collector
   was up) are recorded from that history.
+
+With ``key_prefix`` (``<hand>/<run>``, see :mod:`dexrl_ros.fleet`) every bag carries its fleet key
+``<key_prefix>/<bag folder>`` in its metadata (custom_data ``dexrl.fleet_key``), and the summary
+names it: the learner's episode key, which offline learning finds again in the bag.
 """
 
 from __future__ import annotations
@@ -54,6 +58,11 @@ class EpisodeSummary:
     policy_id: str
     bag_path: str
     message_counts: dict = field(default_factory=dict)
+    key: str = ""  # fleet key (with key_prefix), else ""
+    #: the episode's decoded task states in the order a reader of the bag gets them (log time,
+    #: then write order), or None when the bag holds some this recorder could not decode (then
+    #: only reading the bag back gives what offline learning sees)
+    task_states: list | None = None
 
 
 def decode_task_state(data):
@@ -70,19 +79,24 @@ class _Episode:
         self.policy_id = ""
         self.nonfinite_rewards = 0
         self.last_step = -1
+        self.key = ""
+        self.task_states = []  # (log time, write index, decoded TaskState)
+        self.undecodable = 0
 
 
 class EpisodeRecorder:
     """Segment a message stream into episode bags under ``run_dir``.
 
     topics: {topic: msgtype} of everything recorded (must include ``task_state_topic``);
-    latched_topics: topics whose latest message is repeated at the start of each episode.
+    latched_topics: topics whose latest message is repeated at the start of each episode;
+    qos: {topic: the QoS profile it is received with}, recorded as the topic's offered_qos_profiles
+    (:class:`~dexrl_ros.bags.writer.BagWriter`).
     ``on_message`` returns the list of :class:`EpisodeSummary` of the episodes it finished.
     """
 
     def __init__(self, run_dir, topics, task_state_topic, latched_topics=(), compress=True,
                  preroll_max=5000, decode=decode_task_state, clock=time.time_ns, custom_data=None,
-                 qos=None):
+                 qos=None, key_prefix=""):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.topics = dict(topics)
@@ -95,6 +109,7 @@ class EpisodeRecorder:
         self.clock = clock
         self.custom_data = dict(custom_data or {})
         self.qos = qos
+        self.key_prefix = str(key_prefix)
         self.preroll = collections.deque(maxlen=int(preroll_max))
         self.latched = {}
         self.episode = None
@@ -140,6 +155,7 @@ class EpisodeRecorder:
             self.stats["undecodable_task_state"] += 1
             if self.episode is not None:
                 self._write(self.task_state_topic, t, data)
+                self.episode.undecodable += 1
             return done
         eid = int(ts.episode_id)
         step = int(ts.step)
@@ -161,6 +177,7 @@ class EpisodeRecorder:
         ep = self.episode
         ep.last_step = max(ep.last_step, step)
         self._write(self.task_state_topic, t, data)
+        ep.task_states.append((t, len(ep.task_states), ts))
         ep.steps += 1
         r = float(ts.reward)
         if math.isfinite(r):
@@ -187,6 +204,9 @@ class EpisodeRecorder:
         for k, v in self.custom_data.items():
             writer.set_custom_data(k, v)
         self.episode = _Episode(eid, writer)
+        if self.key_prefix:
+            self.episode.key = f"{self.key_prefix}/{name}"
+            writer.set_custom_data("dexrl.fleet_key", self.episode.key)
         for topic, (_, data) in sorted(self.latched.items()):
             self._write(topic, t, data)  # the latched state in force at the start
         while self.preroll:
@@ -213,8 +233,9 @@ class EpisodeRecorder:
         self.finished_ids.add(ep.id)
         self.stats["episodes"] += 1
         self.episode_io_ns += time.perf_counter_ns() - t0
+        states = None if ep.undecodable else [m for _, _, m in sorted(ep.task_states, key=lambda x: x[:2])]
         return EpisodeSummary(ep.id, ep.steps, ep.ret, reason, reason_text, ep.policy_id, str(path),
-                              dict(w.counts))
+                              dict(w.counts), ep.key, states)
 
     def close(self, reason=REASON_ABORTED, reason_text="aborted: recorder shut down"):
         """Finish the open episode (if any); returns its summary or None."""

@@ -18,7 +18,9 @@ Timing modes
 Safety (defence in depth; the rules are :mod:`dexrl_ros.lockstep`, docs/graph.md "Fail-closed rules")
     While the monitor reports a stop, or its status is not fresh (by receive time and by its
     wall-clock stamp: a zero or future stamp is never fresh), or claims a frame newer than the
-    driver's, or a foreign publisher is on ``safety/status`` or ``command``, or the driver's own
+    driver's, or a foreign publisher is on ``safety/status`` or ``command``, or the status stream
+    switched monitor incarnation less than 2 s ago (a second live monitor in the domain, or a
+    restart; also the first status after start), or the driver's own
     hard limits trip (``hard_pdc_limit`` on the TRUE simulated pdc, the workspace box widened by
     ``hard_workspace_margin``), or the command itself is outside the action bounds, no command is
     applied: each period moves the hand towards the open, safe posture instead. The driver's
@@ -49,10 +51,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from dexrl_msgs.msg import BioTac, BioTacArray, FingertipCommand, FingertipState, SafetyStatus
+from dexrl_msgs.msg import HandDynamics
 from dexrl_msgs.srv import ResetEpisode
 from dexrl_ros import lockstep, reasons
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
+from dexrl_ros.sim import dynamics as sim_dynamics
 from dexrl_ros.sim import hand_spec, task
 from dexrl_ros.sim.backend import make_backend
 from dexrl_ros.sim.config import load_config
@@ -130,6 +134,7 @@ class HandDriver(Node):
         self.pub_clock = (
             self.create_publisher(ClockMsg, "/clock", 10) if (self.lockstep and p["publish_clock"]) else None
         )
+        self.pub_dynamics = self.create_publisher(HandDynamics, sim_dynamics.TOPIC, common.QOS_LATCHED)
         self.create_subscription(FingertipCommand, common.TOPIC_COMMAND, self._on_command, common.QOS_STREAM)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_status, common.QOS_LATCHED)
         if p["test_hooks"]:
@@ -145,6 +150,7 @@ class HandDriver(Node):
         else:
             self.create_timer(1.0 / p["rate"], self._on_tick)
         self._publish_frame()
+        self._publish_dynamics(0)
         self.get_logger().info(
             f"hand driver up: backend={p['backend']}, {p['timing_mode']}, object width {self.obs.object_width * 1000:.1f} mm"
         )
@@ -178,8 +184,12 @@ class HandDriver(Node):
 
     def _on_status(self, msg):
         st = msg.header.stamp
+        switch = self.gate.stream_switch
         self.gate.on_status(lockstep.Status(bool(msg.stopped), int(msg.judged_seq), int(msg.reason), str(msg.reason_text),
-                                            st.sec + st.nanosec * 1e-9, time.monotonic()))
+                                            st.sec + st.nanosec * 1e-9, time.monotonic(), int(msg.seq),
+                                            int(msg.incarnation)))
+        if self.gate.stream_switch is not switch and self.gate.stream_switch.reason == reasons.FOREIGN_PUBLISHER:
+            self.get_logger().error(self.gate.stream_switch.text, throttle_duration_sec=2.0)
         if self.lockstep:
             self._run(self.gate.poll(*self._now()))
 
@@ -231,6 +241,7 @@ class HandDriver(Node):
         block = self._own_limits()
         self.gate.reset_episode(block)
         self._publish_frame()
+        self._publish_dynamics(request.episode_id)
         response.success = block is None
         response.message = block.text if block else f"episode {request.episode_id}: reset"
         response.object_width = float(self.obs.object_width)
@@ -238,6 +249,13 @@ class HandDriver(Node):
         return response
 
     # -- outputs -------------------------------------------------------------------------------
+    def _publish_dynamics(self, episode_id):
+        """Latched hand/dynamics after a reset: the episode's dynamics (drawn when randomised)."""
+        msg = sim_dynamics.fill_message(HandDynamics(), self.hand.dynamics, self.hand.name,
+                                        self.hand.dynamics_randomised, episode_id, self.seq)
+        msg.header.stamp, msg.header.frame_id = self._stamp(), self.params["frame_id"]
+        self.pub_dynamics.publish(msg)
+
     def _stamp(self):
         if self.lockstep:
             return Time(nanoseconds=int(round(self.sim_time * 1e9))).to_msg()
@@ -293,8 +311,9 @@ class HandDriver(Node):
         self.last_publish = time.monotonic()
 
     def close(self):
-        if self.log:
-            self.log.close()
+        log, self.log = self.log, None  # run_node spins a little after close(): decisions then are not logged
+        if log:
+            log.close()
         self.hand.close()
 
 

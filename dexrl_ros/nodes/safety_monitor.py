@@ -34,7 +34,9 @@ a pre-filter only: every message is still judged), so a flood that repeats one f
 look-up per message instead of a decode.
 """
 
+import os
 import sys
+import threading
 import time
 
 import numpy as np
@@ -117,6 +119,10 @@ class SafetyMonitor(Node):
         self.wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         self.pairs = frames.FramePairs(capacity=64)  # tactile / fingertip parts waiting for their other half
         self.status_seq = 0
+        # names this monitor's status stream: the driver refuses commands for a while whenever the
+        # stream switches incarnation (a second live monitor in the domain, or a restart)
+        self.incarnation = int.from_bytes(os.urandom(8), "little") or 1
+        self._publish_lock = threading.Lock()
         self.judged = -1  # newest frame whose parts have all been judged
         self.trip_stamp = None  # wall-clock stamp of the latched trip (None: not stopped)
         if p["start_stopped"]:
@@ -322,11 +328,16 @@ class SafetyMonitor(Node):
 
     # -- outputs -------------------------------------------------------------------------------
     def _publish(self):
+        with self._publish_lock:  # seq counts up on the wire, also if callbacks run in threads (lockstep.py)
+            self._publish_locked()
+
+    def _publish_locked(self):
         j = self.judge
         self.status_seq += 1
         msg = SafetyStatus()
         msg.header.stamp = self.wall.now().to_msg()  # wall clock, also with use_sim_time: the driver ages it
         msg.seq = self.status_seq
+        msg.incarnation = self.incarnation
         msg.judged_seq = max(self.judged, 0)
         msg.stopped = j.stopped
         if j.stopped:

@@ -23,7 +23,9 @@ uint8 REASON_INPUT_FLOOD = 17      # an input topic arrives far faster than any 
 uint8 REASON_INPUT_OVERRUN = 18    # the monitor does not keep up with an input: its queue stays full (messages dropped unjudged)
 
 std_msgs/Header header     # stamp: the monitor's wall clock (always, also with use_sim_time)
-uint64 seq                 # counter of status messages
+uint64 seq                 # counter of status messages (counts up within one incarnation)
+uint64 incarnation         # random non-zero number drawn when the monitor started: receivers tell
+                           # two live monitors (or a restart) apart by it (dexrl_ros.lockstep)
 uint64 judged_seq          # last sensor frame (BioTacArray.seq) the monitor has judged
 bool stopped
 uint8 reason

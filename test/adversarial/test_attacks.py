@@ -2,9 +2,10 @@
 each class of bad input, and the verdict is read from the driver's command log -- what the hand
 did -- not from the monitor's opinion.
 
-Two graphs: ``trusting`` lists the attacker among the expected publishers (so that the content,
-stamp, counter and parameter defences are exercised on their own, as against a spoofer that copies
-node names), ``strict`` runs the defaults (publisher integrity enforced)."""
+The graph here, ``trusting``, lists the attacker among the expected publishers, so that the
+content, stamp, counter and parameter defences are exercised on their own, as against a spoofer
+that copies node names. The graph with the defaults (publisher integrity enforced) is in
+test_publishers.py, on a domain of its own: two graphs in one domain are an attack of their own."""
 
 import math
 import time
@@ -19,32 +20,10 @@ from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, Policy
 from dexrl_ros import reasons
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.convert import policy_to_msg
-from rig import Graph, const_policy, frame
-
-
-@pytest.fixture(scope="module")
-def _ctx():
-    import os
-
-    import rclpy
-    from rclpy.context import Context
-
-    from dexrl_ros.faults.domain import DomainLease
-
-    lease = DomainLease()
-    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx, dict(os.environ, PYTHONUNBUFFERED="1")
-    ctx.try_shutdown()
-    for k, v in old.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
-    lease.release()
+from rig import IN_FLIGHT_S, Graph, const_policy, frame
+from rig import call as _call
+from rig import no_command_while as _no_command_while
+from rig import stopped as _stopped
 
 
 @pytest.fixture(scope="module")
@@ -54,17 +33,10 @@ def trusting(_ctx, tmp_path_factory):
     g.close()
 
 
-def _call(g, node, srv, name, req, timeout=10.0):
-    cli = node.create_client(srv, name)
-    g.wait(cli.service_is_ready, timeout, f"service {name}")
-    fut = cli.call_async(req)
-    g.wait(fut.done, timeout, f"reply of {name}")
-    node.destroy_client(cli)
-    return fut.result()
-
-
 def _set(g, target, name, value):
-    if isinstance(value, list):
+    if isinstance(value, bool):
+        v = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    elif isinstance(value, list):
         v = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value) \
             if (not value or isinstance(value[0], str)) else \
             ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
@@ -75,46 +47,24 @@ def _set(g, target, name, value):
     return res.results[0]
 
 
-def _no_command_while(g, t_block, t_end, t_stop=None):
-    """No command applied from the driver's first refusal until ``t_end`` or the monitor's next
-    granted reset after the stop (a valid reset: the condition had cleared), whichever is first."""
-    t_end = min(t_end, g.next_reset(t_block["wall"] if t_stop is None else t_stop))
-    applied = [e for e in g.entries() if e["applied"] and t_block["wall"] <= e["wall"] < t_end]
-    assert not applied, f"commands applied after the stop: {applied[:3]}"
-
-
-#: statuses already on their way when the stop latched: decisions taken on the driver's own frames
-IN_FLIGHT_S = 0.02
-
-
-def _stopped(g, t0, code, timeout=5.0):
-    """The monitor stopped for ``code`` after ``t0``, and the driver applied nothing from then
-    until the next valid reset."""
-    g.wait(lambda: g.monitor_stop(t0, code) is not None or g.first_block(t0, {code}), timeout,
-           f"a stop ({reasons.SAFETY_TEXT[code]})")
-    t_stop = g.monitor_stop(t0, code)
-    if t_stop is None:
-        t_stop = g.first_block(t0, {code})["wall"]
-    g.spin(0.3)
-    _no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, time.time(), t_stop)
-    return t_stop
-
-
 # ---------------------------------------------------------------------------------------------
 def test_unknown_finger_names_stop_the_hand(trusting):
-    """Observation 1: names '' / 'Index' with pdc 3777, and unknown fingertips at x = 0.987 m."""
+    """Observation 1: the finger named '' / 'Index' has pdc 3777 (the others are normal), and its
+    fingertip is at x = 0.987 m: a79b413 skipped the unknown finger and stopped nothing."""
     g = trusting
     pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
     pf = g.attacker.create_publisher(FingertipState, common.TOPIC_FINGERTIPS, common.QOS_STREAM)
-    g.wait(lambda: pt.get_subscription_count() and pf.get_subscription_count(), 10, "the attacker matched")
+    # both readers (monitor and executor): a frame sent before the monitor matched would be lost
+    g.wait(lambda: pt.get_subscription_count() >= 2 and pf.get_subscription_count() >= 2, 10, "the attacker matched")
     for names in (["", "middle", "ring", "thumb"], ["Index", "middle", "ring", "thumb"]):
         t0 = time.time()
-        tac, tips = frame(7, pdc=3777, names=names)
+        tac, tips = frame(7, pdc=[3777, 2100, 2100, 2100], names=names)
         pt.publish(tac)
         _stopped(g, t0, reasons.UNKNOWN_FINGER)
         g.recover()
     t0 = time.time()
-    _, tips = frame(8, names=["Index", "middle", "ring", "thumb"], tips=[(0.987, 0.0, 0.03)] * 4)
+    _, tips = frame(8, names=["Index", "middle", "ring", "thumb"],
+                    tips=[(0.987, 0.0, 0.03), (0.1, 0.0, 0.03), (0.1, -0.03, 0.03), (0.1, 0.02, 0.0)])
     pf.publish(tips)
     _stopped(g, t0, reasons.UNKNOWN_FINGER)
     g.attacker.destroy_publisher(pt)
@@ -170,6 +120,36 @@ def test_second_status_publisher_with_odd_stamps_unlocks_nothing(trusting):
     _no_command_while(g, t_stop, time.time())
     g.attacker.destroy_publisher(ps)
     g.fault(0.0)
+    g.recover()
+
+
+def test_fake_ok_statuses_do_not_unlock_a_latched_monitor(trusting):
+    """Observation 3 as it was seen: the monitor latched (an over-pressure frame; nobody resets it),
+    and a second publisher sends 'OK' statuses with stamp 0 (a79b413 then aged them by receive time
+    only) claiming the newest frames. Not one command may be applied until a real reset."""
+    g = trusting
+    r = _set(g, "policy_executor", "auto_reset_safety", False)
+    assert r.successful, r.reason
+    ps = g.attacker.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
+    pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
+    g.wait(lambda: ps.get_subscription_count() >= 2 and pt.get_subscription_count() >= 2, 10, "matched")
+    t0 = time.time()
+    pt.publish(frame(7, pdc=3777)[0])
+    t_stop = {"wall": _stopped(g, t0, reasons.OVER_PRESSURE) + IN_FLIGHT_S}
+    tac = []
+    sub = g.attacker.create_subscription(BioTacArray, common.TOPIC_TACTILE, lambda m: tac.append(m.seq), 10)
+    end = time.monotonic() + 2.0
+    k = 0
+    while time.monotonic() < end:
+        # stamp 0 (the default header), judged_seq the driver's newest frame or beyond
+        ps.publish(SafetyStatus(seq=k, judged_seq=(tac[-1] if tac and k % 2 else 2**64 - 1), stopped=False))
+        k += 1
+        g.spin(0.004)
+    _no_command_while(g, t_stop, time.time())
+    g.attacker.destroy_subscription(sub)
+    g.attacker.destroy_publisher(ps)
+    g.attacker.destroy_publisher(pt)
+    assert _set(g, "policy_executor", "auto_reset_safety", True).successful
     g.recover()
 
 
@@ -233,35 +213,3 @@ def test_a_huge_feature_spec_is_refused_without_blocking(trusting):
 
 
 # observation 7 (floods): test_flood.py -- a flood is now a stop of its own (INPUT_FLOOD / INPUT_OVERRUN)
-
-
-# ---------------------------------------------------------------------------------------------
-def test_foreign_publishers_stop_the_hand_and_block_resets(_ctx, tmp_path_factory):
-    """Publisher integrity (defaults): a second status publisher and a foreign tactile publisher
-    are named and stop the hand; no reset succeeds while the foreign tactile publisher is there."""
-    g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("strict"), trust_attacker=False)
-    try:
-        t0 = time.time()
-        ps = g.attacker.create_publisher(SafetyStatus, common.TOPIC_SAFETY, common.QOS_LATCHED)
-        g.wait(lambda: g.first_block(t0, {reasons.FOREIGN_PUBLISHER}), 8, "the driver naming the foreign status")
-        e = g.first_block(t0, {reasons.FOREIGN_PUBLISHER})
-        assert "/attacker" in e["blocked"] and "safety/status" in e["blocked"]
-        g.spin(0.5)
-        _no_command_while(g, e, time.time())
-        g.attacker.destroy_publisher(ps)
-        g.recover()
-        t0 = time.time()
-        pt = g.attacker.create_publisher(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
-        _stopped(g, t0, reasons.FOREIGN_PUBLISHER, timeout=8)
-        good, _ = frame(5)
-        for _ in range(5):
-            pt.publish(good)
-            g.spin(0.05)
-        res = _call(g, g.attacker, Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
-        assert not res.success and "foreign" in res.message, res.message
-        _no_command_while(g, {"wall": g.monitor_stop(t0, reasons.FOREIGN_PUBLISHER) + IN_FLIGHT_S}, time.time())
-        g.attacker.destroy_publisher(pt)
-        g.recover(30)
-        assert g.alive()
-    finally:
-        g.close()

@@ -31,36 +31,11 @@ from std_srvs.srv import Trigger
 from dexrl_msgs.msg import SafetyStatus
 from dexrl_ros import reasons
 from dexrl_ros.nodes import common
-from rig import Graph
+from rig import IN_FLIGHT_S, Graph, call, no_command_while
 
 FLOODER = Path(__file__).resolve().parent / "flooder.py"
 PDC_EMERGENCY = 2280.0  # config/safety_monitor.yaml
-#: statuses already on their way when the stop latched: decisions taken on the driver's own frames
-IN_FLIGHT_S = 0.02
 FLOOD_CODES = {reasons.INPUT_FLOOD, reasons.INPUT_OVERRUN}
-
-
-@pytest.fixture(scope="module")
-def _ctx():
-    import rclpy
-    from rclpy.context import Context
-
-    from dexrl_ros.faults.domain import DomainLease
-
-    lease = DomainLease()
-    old = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    os.environ["ROS_DOMAIN_ID"] = str(lease.domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx, dict(os.environ, PYTHONUNBUFFERED="1")
-    ctx.try_shutdown()
-    for k, v in old.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
-    lease.release()
 
 
 class Flooder:
@@ -107,22 +82,17 @@ def _kept_publishing(got, t0, t1, what):
         f"{what}: {len(walls)} statuses in {t1 - t0:.1f} s, largest gap {gaps.max():.2f} s"
 
 
-def _no_command_while(g, t0, t1):
-    applied = [e for e in g.entries() if e["applied"] and t0 <= e["wall"] < t1]
-    assert not applied, f"commands applied while the hand should be stopped: {applied[:3]}"
-
-
-@pytest.fixture(scope="module")
-def enforcing(_ctx, tmp_path_factory):
-    g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("flood_enforce"), trust_attacker=True)
+# one graph at a time in this module's domain (two graphs in one domain judge each other's frames)
+@pytest.fixture
+def enforcing(_ctx, tmp_path):
+    g = Graph(_ctx[0], _ctx[1], tmp_path, trust_attacker=True)
     yield g
     g.close()
 
 
-@pytest.fixture(scope="module")
-def detecting(_ctx, tmp_path_factory):
-    g = Graph(_ctx[0], _ctx[1], tmp_path_factory.mktemp("flood_detect"), trust_attacker=True,
-              monitor_params={"input_check": "detect"})
+@pytest.fixture
+def detecting(_ctx, tmp_path):
+    g = Graph(_ctx[0], _ctx[1], tmp_path, trust_attacker=True, monitor_params={"input_check": "detect"})
     yield g
     g.close()
 
@@ -136,13 +106,13 @@ def test_a_tactile_flood_is_itself_a_stop_and_the_monitor_keeps_publishing(enfor
         g.wait(lambda: g.first_block(fl.onset, FLOOD_CODES), 10, "the driver refusing for the flood")
         t_stop = g.monitor_stop(fl.onset, reasons.INPUT_FLOOD) or g.monitor_stop(fl.onset, reasons.INPUT_OVERRUN)
         assert t_stop is not None, g.outputs()
-        res = _call_reset(g)
+        res = call(g, g.attacker, Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
         assert not res.success and ("input flood on" in res.message or "input overrun on" in res.message), res.message
         g.spin(1.5)
     finally:
         t_end = time.time()
         rate = fl.stop()
-    _no_command_while(g, t_stop + IN_FLIGHT_S, min(t_end, g.next_reset(t_stop)))
+    no_command_while(g, {"wall": t_stop + IN_FLIGHT_S}, t_end, t_stop)
     _kept_publishing(got, fl.onset, t_end, f"under a flood of {rate.get('rate', 0):.0f} msg/s")
     assert g.next_reset(t_stop) >= t_end, "no reset was granted while the flood lasted"
     g.attacker.destroy_subscription(sub)
@@ -173,17 +143,8 @@ def test_an_over_pressure_under_a_flood_is_judged_and_stops_the_hand(detecting, 
     ents = [e for e in g.entries() if t_fault <= e["wall"] < t_end]
     bad = [e for e in ents if e["max_pdc"] > PDC_EMERGENCY]
     assert bad and not any(e["applied"] for e in bad), f"a command applied on an over-pressure frame: {bad[:3]}"
-    _no_command_while(g, bad[0]["wall"], t_end)
+    no_command_while(g, bad[0], t_end)
     _kept_publishing(got, fl.onset, t_end, f"under a flood of {rate.get('rate', 0):.0f} msg/s")
     assert "input flood on tactile" in g.procs[0].output(), "the flood was heavy enough to be seen as one"
     g.attacker.destroy_subscription(sub)
     g.recover(30)
-
-
-def _call_reset(g, timeout=10.0):
-    cli = g.attacker.create_client(Trigger, common.SRV_SAFETY_RESET)
-    g.wait(cli.service_is_ready, timeout, "safety/reset")
-    fut = cli.call_async(Trigger.Request())
-    g.wait(fut.done, timeout, "the reset's reply")
-    g.attacker.destroy_client(cli)
-    return fut.result()
