@@ -58,7 +58,7 @@ BIN = Path(sys.executable).parent
 sys.path.insert(0, str(ROOT))
 
 
-def flood_publisher(size, name="flood_publisher"):
+def flood_publisher(size, name="flood_publisher", min_subscribers=1):
     """Sub-process: publish bench/flood (size > 0) or valid tactile frames (size 0) as fast as
     possible until killed; tactile: waits until it matched a subscriber and prints the wall time
     of its first publish; at the end prints its rate."""
@@ -89,7 +89,7 @@ def flood_publisher(size, name="flood_publisher"):
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     if size == 0:
-        while not stop["now"] and pub.get_subscription_count() < 1:
+        while not stop["now"] and pub.get_subscription_count() < int(min_subscribers):
             rclpy.spin_once(node, timeout_sec=0.01)
         print(json.dumps({"first_publish_wall": time.time()}), flush=True)
     n, t0 = 0, time.monotonic()
@@ -373,6 +373,7 @@ def measure_hook(node, trials, log_path, env, pdc_emergency=2280.0):
     rig = _Rig(node, log_path, env, max(5, trials))
     hand, mon, applied_over, seen, reasons_first = [], [], 0, 0, {}
     rig.spin_until(lambda: rig.pub_fault.get_subscription_count() and rig.status, 30)
+    t_start = time.time()
     for _ in range(trials):
         if not rig.running(20):
             continue
@@ -394,9 +395,11 @@ def measure_hook(node, trials, log_path, env, pdc_emergency=2280.0):
         if trip is not None and trip[0] < 2000 and trip[1] == 1:  # reasons.OVER_PRESSURE
             mon.append(trip[0])
             seen += 1
+    t_end = time.time()
     oneway = rig.finish()
+    rate = sum(1 for e in _entries(log_path) if e["applied"] and t_start <= e["wall"] < t_end) / max(t_end - t_start, 1e-9)
     return {"hand_ms": np.array(hand), "monitor_ms": np.array(mon), "oneway_ms": np.array(oneway),
-            "applied_on_over_pressure": applied_over, "trips_seen": seen, "trials": trials,
+            "graph_applied_per_s": round(rate, 1), "applied_on_over_pressure": applied_over, "trips_seen": seen, "trials": trials,
             "first_decision_reasons": {str(k): v for k, v in sorted(reasons_first.items())}}
 
 
@@ -409,7 +412,8 @@ def measure_flood_onset(node, trials, log_path, env, flood_name):
     for _ in range(trials):
         if not rig.running(30):
             continue
-        fl = _proc([sys.executable, __file__, "--flood-publisher", "0", flood_name], env,
+        # onset: its first publish once all three readers of tactile (monitor, executor, collector) matched
+        fl = _proc([sys.executable, __file__, "--flood-publisher", "0", flood_name, "3"], env,
                    f"{Path(log_path).parent}/flood_publisher.log")
         try:
             import select
@@ -499,7 +503,7 @@ def _hook_condition(cond, node, env, log_dir, args):
 
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "--flood-publisher":
-        return flood_publisher(int(sys.argv[2]), *(sys.argv[3:4]))
+        return flood_publisher(int(sys.argv[2]), *(sys.argv[3:5]))
     if len(sys.argv) > 1 and sys.argv[1] == "--flood-subscriber":
         return flood_subscriber()
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
