@@ -214,7 +214,7 @@ class SafetyMonitor(Node):
         self._publish()
 
     def _input(self, msg_type, topic, on_msg, raw=False):
-        """Subscribe ``topic``, watched (rate, lost messages); a callback drains the queue."""
+        """Subscribe ``topic``, watched (rate, overruns, lost messages); a callback drains the queue."""
         watch = self.inputs[topic]
         box = []
 
@@ -225,13 +225,15 @@ class SafetyMonitor(Node):
         def callback(msg):
             sub = box[0]
             end = time.monotonic() + DRAIN_BUDGET_S
-            for _ in range(DRAIN_MAX):
+            n = 0
+            while True:
                 now = time.monotonic()
                 if watch.taken(now):
                     self._input_verdict(topic)
                 on_msg(msg)
-                if now > end:
-                    return
+                n += 1
+                if n >= DRAIN_MAX or now > end:
+                    return  # the rest on the executor's next round (timers and services first)
                 try:
                     with sub.handle:  # what the executor does; taking here saves its wait-set round
                         got = sub.handle.take_message(sub.msg_type, sub.raw)
@@ -252,7 +254,7 @@ class SafetyMonitor(Node):
         if v.reason != self._input_reason.get(topic, reasons.NONE):  # log each change once
             self._input_reason[topic] = v.reason
             if v.ok:
-                self.get_logger().info(f"{topic}: input rate and losses normal again")
+                self.get_logger().info(f"{topic}: input rate and queue normal again")
             else:
                 self.get_logger().error(v.text + ("" if enforce else " (input_check: detect only)"))
         if not enforce:
@@ -366,7 +368,8 @@ class SafetyMonitor(Node):
         ]
         for topic, w in self.inputs.items():
             st.values += [KeyValue(key=f"{topic}.taken", value=str(w.taken_total)),
-                          KeyValue(key=f"{topic}.lost", value=str(w.lost_total))]
+                          KeyValue(key=f"{topic}.lost", value=str(w.lost_total)),
+                          KeyValue(key=f"{topic}.overruns", value=str(w.overruns))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.wall.now().to_msg()
         self.diag_pub.publish(arr)
