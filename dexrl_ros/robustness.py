@@ -69,10 +69,11 @@ GOAL_ABS_P = 0.1
 # --- training -------------------------------------------------------------------------------------
 
 def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides=None, log=None,
-                 state_transform=None):
+                 state_transform=None, samples_per_iteration=None):
     """One seeded in-process run of the learner (chapter-4 settings). Returns (policy, history)
     with history = [(average reward of the batch, lambda)] per iteration. ``state_transform(s,
-    previous action)`` replaces the state the learner sees (a diagnostic: tools/prev_action_state.py)."""
+    previous action)`` replaces the state the learner sees and ``samples_per_iteration`` the
+    chapter-4 batch size (diagnostics: tools/prev_action_state.py)."""
     def tf(state, prev):
         return state if state_transform is None else state_transform(state, prev)
 
@@ -80,6 +81,7 @@ def train_policy(backend, sim_config, seed, max_iterations=15, learner_overrides
     from dexrl_ros.training import LearnerSession, learner_settings
 
     cfg, spi, _ = learner_settings(None, "stabilisation")
+    spi = int(samples_per_iteration or spi)
     cfg = dict(cfg, **(learner_overrides or {}), seed=seed)
     session = LearnerSession(cfg, spi, run_id=f"{backend}_seed{seed}")
     # TimeLimit (Gymnasium's convention) ends the episodes at task.episode_steps

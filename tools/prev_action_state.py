@@ -10,14 +10,19 @@ episodes (reset seeds, skipped invalid starts), mean actions, and the same measu
     .venv/bin/python tools/prev_action_state.py --seed 1 --episodes 50
     .venv/bin/python tools/prev_action_state.py --state thesis --set bandwidth=1.5   # another variant
 
-``--state thesis`` keeps the thesis's state (then the numbers are those of `dexrl robustness`'s
-randomised policy up to the last digits: this loop reads the end |p~| one frame later);
-``--set KEY=YAML`` overrides a learner setting.
+``--state thesis`` keeps the thesis's state and evaluates with the study's own machinery
+(`robustness.evaluate_policies`: the episodes, cells and verdict rule of `dexrl robustness`), so
+the tool also measures the other training variants of docs/results.md: ``--set KEY=YAML``
+overrides a learner setting, ``--randomise KEY=YAML`` a training randomisation range,
+``--samples N`` the samples per iteration, ``--conditions a,b`` picks conditions:
+
+    .venv/bin/python tools/prev_action_state.py --state thesis --randomise joint_friction=[0,0.04]
 """
 
 import argparse
 import json
 import sys
+import time
 
 import numpy as np
 import yaml
@@ -76,25 +81,54 @@ def evaluate(policy, condition, episodes, transform=with_prev_action):
             "abs_p": round(float(np.mean([r[3] for r in recs])), 3)}
 
 
+def _kv(items):
+    out = {}
+    for kv in items:
+        key, _, value = kv.partition("=")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--state", choices=("prev_action", "thesis"), default="prev_action")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML", help="override a learner key")
+    ap.add_argument("--randomise", action="append", default=[], metavar="KEY=YAML",
+                    help="override a range of the training's randomise section, e.g. joint_friction=[0,0.04]")
+    ap.add_argument("--samples", type=int, default=0, help="samples per iteration (default: config/learning.yaml)")
+    ap.add_argument("--max-iterations", type=int, default=15)
+    ap.add_argument("--conditions", default="", help="comma-separated subset of the study's conditions")
+    ap.add_argument("--save-policy", default=None, help="write the trained policy JSON here")
     args = ap.parse_args(argv)
-    overrides = {}
-    for kv in args.set:
-        key, _, value = kv.partition("=")
-        overrides[key] = yaml.safe_load(value)
+    overrides = _kv(args.set)
+    sim = {"randomise": dict(_kv(args.randomise), enabled=True)}
     transform = with_prev_action if args.state == "prev_action" else thesis_state
-    policy, hist = robustness.train_policy("mujoco", {"randomise": {"enabled": True}}, args.seed,
-                                           learner_overrides=overrides, state_transform=transform)
-    print(f"trained: {len(hist)} iterations, batch rewards " + " ".join(f"{r:.3f}" for r, _ in hist), flush=True)
-    res = {c: evaluate(policy, c, args.episodes, transform) for c in robustness.CONDITIONS}
+    t0 = time.monotonic()
+    policy, hist = robustness.train_policy("mujoco", sim, args.seed, max_iterations=args.max_iterations,
+                                           learner_overrides=overrides, state_transform=transform,
+                                           samples_per_iteration=args.samples or None)
+    print(f"trained: {len(hist)} iterations, batch rewards " + " ".join(f"{r:.3f}" for r, _ in hist)
+          + f" ({time.monotonic() - t0:.0f} s)", flush=True)
+    if args.save_policy:
+        with open(args.save_policy, "w") as fh:
+            json.dump(policy.to_dict(), fh)
+    names = [c for c in args.conditions.split(",") if c] or list(robustness.CONDITIONS)
+    conds = {c: robustness.CONDITIONS[c] for c in names}
+    if args.state == "thesis":
+        # the study's own evaluation (dexrl evaluate's episodes, cells and verdict rule)
+        rows = robustness.evaluate_policies({"randomised": policy}, args.episodes, conds)
+        res = {c: robustness.cell(r) for c, r in rows["randomised"].items()}
+        held = robustness.verdicts({"randomised": res})["randomised_holds"]
+    else:
+        res = {c: evaluate(policy, c, args.episodes, transform) for c in names}
+        held = robustness.verdicts({"randomised": res})["randomised_holds"]
     for c, r in res.items():
-        print(f"{c:14s} {r}", flush=True)
-    print(json.dumps(res))
+        print(f"{c:14s} holds={held[c]!s:5s} terminations={r['terminations']} oscillating={r['oscillating']}/"
+              f"{r['episodes']} abs_p={r['abs_p']:.3f} reward={r['reward']:.4f}", flush=True)
+    print(f"total {time.monotonic() - t0:.0f} s wall", flush=True)
+    print(json.dumps({"results": res, "holds": held, "iterations": len(hist)}))
     return 0
 
 

@@ -101,3 +101,19 @@ def test_evaluate_records_the_episode_dynamics():
     recs = row["episode_records"]
     assert recs[0]["dynamics"] != recs[1]["dynamics"]
     assert all(np.isfinite(r["reward"]) for r in recs)
+
+
+def test_train_policy_takes_the_batch_size_it_is_given():
+    # the variants of docs/results.md ("more samples per iteration") go through this argument: an
+    # iteration must come after the given number of samples, not config/learning.yaml's 2000
+    calls = []
+
+    def count(state, prev):
+        calls.append(1)
+        return state
+
+    _, hist = robustness.train_policy("kinematic", {}, seed=5, max_iterations=1, samples_per_iteration=150,
+                                      state_transform=count)
+    assert len(hist) == 1
+    # one call per reset and per step: >= 150 steps in >= 2 episodes, far below the default 2000
+    assert 150 + 2 <= len(calls) < 600
