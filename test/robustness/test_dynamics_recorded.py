@@ -57,7 +57,9 @@ def test_randomised_dynamics_are_in_every_bag_and_in_bag_info(rclpy_context, ros
             probe.wait_for(lambda: any(m.episode_id == eid for _, m in got), 10, f"hand/dynamics of episode {eid}")
             msg = [m for _, m in got if m.episode_id == eid][-1]
             sent[eid] = (dyn.from_message(msg), resp)
-            probe.spin_for(0.3)  # the collector's reader has it too before the episode opens
+            # the collector's reader has it too before the episode opens (0.3 s was too short once
+            # at load average 8-11 on the 2-core machine: episode 1's bag had no hand/dynamics)
+            probe.spin_for(1.0)
             _episode(probe, pub, eid, 6, end)
         probe.wait_for(lambda: (tmp_path / "run1" / "episode_000002").is_dir(), 20, "episode 2's bag")
     finally:
