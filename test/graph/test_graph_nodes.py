@@ -280,6 +280,9 @@ def test_restarted_executor_never_repeats_an_episode_id(procs, probe, ros_env, t
     ex = start(procs, "policy_executor", ros_env, tmp_path, "policy_executor.yaml", params)
     probe.wait_for(lambda: len({m.episode_id for _, m in states}) >= 3, 30, "three episodes")
     ex.kill()
+    # the probe takes messages only while it spins: states the dead executor sent before the kill
+    # may still wait in its reader queue, and would count as "after the restart"
+    probe.spin_for(1.0)
     first = {m.episode_id for _, m in states}
     record = json.loads((tmp_path / "bags" / "policy_executor_episode_id.json").read_text())
     assert record["last_episode_id"] == max(first), "the default record (relative to the cwd) holds the last id"
