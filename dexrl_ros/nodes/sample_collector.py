@@ -32,6 +32,10 @@ from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_ST
                                     run_node)
 
 NODE_NAME = "sample_collector"
+# republishing the bags on disk after a restart: at most this much work per tick (at least one
+# bag), one tick per period, so that it takes at most ~1/5 of the collector's time
+REPUBLISH_BUDGET_S = 0.02
+REPUBLISH_PERIOD_S = 0.1
 
 # parameter name -> (default topic, message type, latched)
 TOPIC_PARAMS = {
@@ -137,7 +141,7 @@ class Collector(Node):
         self._announce_newest_on_disk()
         self._republish = self._bags_to_republish()
         if self._republish:
-            self._republish_timer = self.create_timer(0.05, self._on_republish)
+            self._republish_timer = self.create_timer(REPUBLISH_PERIOD_S, self._on_republish)
         self.get_logger().info(f"recording {len(topics)} topics into {self.run_dir}/ "
                                f"(episodes cut on {task_topic}); hand '{self.hand}'"
                                + (f", episode samples on {self.pub_samples.topic_name}" if self.pub_samples else ""))
@@ -189,8 +193,12 @@ class Collector(Node):
         return [on_disk[eid] for eid in sorted(on_disk)[-n:]]
 
     def _on_republish(self):
-        """A few old bags per tick: recording goes on meanwhile."""
-        for _ in range(5):
+        """Old bags within a time budget per tick, so that recording goes on meanwhile: the
+        subscriptions share this executor, and a tick that ran back to back with the next one
+        (five bags of ~20 ms every 50 ms) let their queues overflow, so that no episode of the
+        restarted graph was complete for the first ~18 s after a restart into 826 bags."""
+        t_end = time.perf_counter() + REPUBLISH_BUDGET_S
+        while time.perf_counter() < t_end:
             if not self._republish:
                 self._republish_timer.cancel()
                 self.get_logger().info(f"samples of the finished bags on disk published again "
