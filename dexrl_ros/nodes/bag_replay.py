@@ -16,9 +16,8 @@ import sys
 import threading
 import time
 
-from rclpy.node import Node
-
-from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, Param, ParameterError, declare_params, run_node
+from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, DexrlNode, Param, ParameterError,
+                                    declare_params, run_node)
 
 NODE_NAME = "bag_replay"
 
@@ -59,7 +58,7 @@ def _msg_class(msgtype):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
-class Replay(Node):
+class Replay(DexrlNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         from dexrl_ros.bags.reader import BagError, Report, open_bags
@@ -152,6 +151,7 @@ class Replay(Node):
             time.sleep(0.02)
 
     def _run(self):
+        code = 0
         try:
             self._records()
             self._wait_for_subscribers()
@@ -180,11 +180,11 @@ class Replay(Node):
                     break
         except Exception as exc:  # never leave the node hanging on a failed thread
             self.get_logger().error(f"replay failed: {exc}")
-            self.exit_code = 1
+            code = 1
         finally:
-            self._finish()
+            self._finish(code)
 
-    def _finish(self):
+    def _finish(self, exit_code):
         lat = sorted(self.lateness)
         if lat:
             self.get_logger().info(
@@ -194,7 +194,7 @@ class Replay(Node):
         else:
             self.get_logger().info(f"published {self.published} messages")
         time.sleep(0.2)  # let reliable writers hand the last messages to the middleware
-        self.shutdown_requested = True
+        self.request_shutdown(exit_code)
 
     def close(self):
         self.stop.set()

@@ -1,6 +1,9 @@
 """What every dexrl_ros node shares: parameter declaration with descriptors and validation,
 QoS profiles, topic names, and the ``main()`` wrapper (init, spin, clean shutdown).
 
+Every node is a :class:`DexrlNode`: the small interface ``run_node`` drives (``shutdown_requested``,
+``exit_code``, ``close()``), all of it set in ``__init__``.
+
 Each node module lists its parameters as a tuple of :class:`Param`. ``declare_params`` declares
 them all with a ``ParameterDescriptor`` (description, numeric range, read_only), validates the
 values it got from the parameter file and ``-p`` overrides, and rejects names that the node does
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 # ---------------------------------------------------------------------------------------------
@@ -77,6 +81,36 @@ QOS_EVENTS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST,
 )
+
+
+# ---------------------------------------------------------------------------------------------
+# The node interface run_node drives
+# ---------------------------------------------------------------------------------------------
+class DexrlNode(Node):
+    """What every dexrl_ros node is: an rclpy Node with the few things :func:`run_node` uses.
+
+    ``shutdown_requested`` ends the spin loop after the callback in progress (set it with
+    :meth:`request_shutdown`; a worker thread may call it), ``exit_code`` is then the process's
+    exit code, and :meth:`close` releases what the node holds (files, the simulator, threads): it
+    is called once, while the context is still valid, so a node may still publish in it."""
+
+    def __init__(self, node_name: str, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.shutdown_requested = False
+        self.exit_code = 0
+
+    def request_shutdown(self, exit_code: int = 0):
+        """Let run_node end the spin loop and exit with ``exit_code``."""
+        self.exit_code = int(exit_code)  # before the flag: run_node reads it once the flag is seen
+        self.shutdown_requested = True
+
+    def close(self):
+        """Release what the node holds; called once by run_node. Nothing to release here."""
+
+    def parameter_override_names(self) -> set:
+        """Names given a value in a parameter file or with ``-p`` (declared or not). rclpy 7 has no
+        public API for this; ``Node.__init__`` always sets ``_parameter_overrides`` (a dict)."""
+        return set(self._parameter_overrides)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -174,15 +208,14 @@ class Param:
 _BUILTIN_PARAMS = {"use_sim_time", "start_type_description_service"}
 
 
-def declare_params(node, specs: Sequence[Param]) -> dict:
+def declare_params(node: DexrlNode, specs: Sequence[Param]) -> dict:
     """Declare ``specs`` on ``node``; return {name: validated value}.
 
     Raises ParameterError naming the parameter for a wrong type, an out-of-range value, or a
     parameter given in the file / on the command line that the node does not declare.
     """
     known = {p.name for p in specs}
-    overrides = getattr(node, "_parameter_overrides", {}) or {}
-    unknown = sorted(set(overrides) - known - _BUILTIN_PARAMS)
+    unknown = sorted(node.parameter_override_names() - known - _BUILTIN_PARAMS)
     if unknown:
         raise ParameterError(
             f"node '{node.get_name()}' has no parameter(s) {', '.join(map(repr, unknown))} "
@@ -287,8 +320,9 @@ class PublisherGuard:
 # main()
 # ---------------------------------------------------------------------------------------------
 def run_node(node_factory, args=None, executor_factory=None) -> int:
-    """Init rclpy with ``args`` (default sys.argv), build the node, spin until Ctrl-C/SIGTERM or
-    until the node calls ``request_shutdown()``, shut down cleanly. Returns the exit code."""
+    """Init rclpy with ``args`` (default sys.argv), build the node (a :class:`DexrlNode`), spin
+    until Ctrl-C/SIGTERM or until the node calls ``request_shutdown()``, shut down cleanly.
+    Returns the exit code."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
@@ -313,24 +347,27 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
-    node = None
+    node: DexrlNode | None = None
     node_closed = False
     code = 0
     try:
-        node = node_factory()
+        built = node_factory()
+        if not isinstance(built, DexrlNode):
+            built.destroy_node()
+            raise TypeError(f"run_node: {type(built).__name__} is not a DexrlNode")
+        node = built
         executor = executor_factory() if executor_factory else _default_executor()
         executor.add_node(node)
         profiler = _profiler_start()
-        while rclpy.ok() and not stop["now"] and not getattr(node, "shutdown_requested", False):
+        while rclpy.ok() and not stop["now"] and not node.shutdown_requested:
             executor.spin_once(timeout_sec=0.1)
         _profiler_stop(profiler, node.get_name())
-        code = int(getattr(node, "exit_code", 0))
+        code = int(node.exit_code)
         _spin_for(executor, stop, 0.3)  # let the last messages and service replies go out
         for timer in list(node.timers):
             timer.cancel()  # no more periodic work on what close() releases
-        closer, node_closed = getattr(node, "close", None), True
-        if closer:
-            closer()  # while the context is valid: a node may still publish (the collector's last summary)
+        node_closed = True
+        node.close()  # while the context is valid: a node may still publish (the collector's last summary)
         _spin_for(executor, stop, 0.2)
     except ParameterError as exc:
         print(f"error: bad parameter: {exc}", file=sys.stderr)
@@ -339,9 +376,8 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
         pass
     finally:
         if node is not None:
-            closer = getattr(node, "close", None)
-            if closer and not node_closed:
-                closer()
+            if not node_closed:
+                node.close()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

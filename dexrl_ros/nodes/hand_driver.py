@@ -44,7 +44,6 @@ import time
 import numpy as np
 from geometry_msgs.msg import Point
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -96,7 +95,7 @@ PARAMS = (
 TOPIC_FAULT_PDC = "test/fault_pdc_offset"  # std_msgs/Float64, only with test_hooks
 
 
-class HandDriver(Node):
+class HandDriver(common.DexrlNode):
     def __init__(self):
         super().__init__("hand_driver")
         p = self.params = common.declare_params(self, PARAMS)

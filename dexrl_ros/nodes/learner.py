@@ -27,8 +27,6 @@ import sys
 import time
 from pathlib import Path
 
-from rclpy.node import Node
-
 from dexrl_msgs.msg import EpisodeSamples, LearnerProgress, PolicyParams
 from dexrl_ros import blas, fleet, training
 from dexrl_ros.fileio import write_json_atomic
@@ -69,7 +67,7 @@ PARAMS = (
 )
 
 
-class Learner(Node):
+class Learner(common.DexrlNode):
     def __init__(self):
         super().__init__("learner")
         p = self.params = common.declare_params(self, PARAMS)
@@ -83,7 +81,6 @@ class Learner(Node):
             cfg["max_iterations"] = p["max_iterations"]
         spi = p["samples_per_iteration"] or spi
         ckpt = Path(p["checkpoint"])
-        self.session = None
         if p["resume"] and ckpt.exists():
             try:
                 self.session = training.LearnerSession.load(ckpt)
@@ -198,22 +195,21 @@ class Learner(Node):
 
     def close(self):
         """On a clean shutdown, checkpoint the episodes added since the last iteration too."""
-        if getattr(self, "unsaved", False):
+        if self.unsaved:
             try:
                 self.session.save(self.ckpt)
             except OSError as exc:
                 self.get_logger().error(f"cannot write the checkpoint {self.ckpt}: {exc}")
-        s = getattr(self, "session", None)
-        if s is not None:
-            hands = ", ".join(f"{h} {n}" for h, n in sorted(self.by_hand.items())) or "none live"
-            self.get_logger().info(f"{len(s.consumed)} episodes used ({hands}), {s.skipped} repeats skipped, "
-                                   f"{s.stale_samples} samples of an older policy (LSTD only), "
-                                   f"{self.rejected} rejected")
+        s = self.session
+        hands = ", ".join(f"{h} {n}" for h, n in sorted(self.by_hand.items())) or "none live"
+        self.get_logger().info(f"{len(s.consumed)} episodes used ({hands}), {s.skipped} repeats skipped, "
+                               f"{s.stale_samples} samples of an older policy (LSTD only), "
+                               f"{self.rejected} rejected")
 
     def _check_done(self):
         if self.session.converged and self.params["stop_when_converged"]:
             self.get_logger().info(f"converged after {self.session.iteration} iterations; learner exits")
-            self.shutdown_requested = True
+            self.request_shutdown()
 
 
 def main(args=None):

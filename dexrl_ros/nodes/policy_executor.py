@@ -24,7 +24,6 @@ import sys
 import time
 
 import numpy as np
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
@@ -44,6 +43,9 @@ from dexrl_ros.sim.config import load_config
 #: the largest policy the executor takes (features): a bigger FeatureSpec is refused before any
 #: array of its size is allocated (the thesis's grid has 75 state features)
 MAX_POLICY_FEATURES = 10_000
+#: a reset or safety-reset call unanswered this long [s] is given up and retried: a request to a
+#: server that died (kill -9 of the driver or the monitor) is never answered
+CALL_TIMEOUT = 2.0
 
 PARAMS = (
     Param("task_config", "", "Path of a sim.yaml whose 'task' and 'biotac' sections define the task; "
@@ -78,11 +80,7 @@ PARAMS = (
 )
 
 
-class PolicyExecutor(Node):
-    #: a reset or safety-reset call unanswered this long is given up and retried: a request to a
-    #: server that died (kill -9 of the driver or the monitor) is never answered
-    CALL_TIMEOUT = 2.0
-
+class PolicyExecutor(common.DexrlNode):
     def __init__(self):
         super().__init__("policy_executor")
         p = self.params = common.declare_params(self, PARAMS)
@@ -104,7 +102,7 @@ class PolicyExecutor(Node):
         self.pairs = frames.FramePairs(capacity=64)  # tactile / fingertips messages waiting for their other half
         self.ready = collections.deque(maxlen=4)  # complete frames that arrived while no episode ran
         self.frames = FrameGate(frame_timeout=p["frame_timeout"])
-        self.handshake = ResetHandshake(self.CALL_TIMEOUT, p["auto_reset_safety"])
+        self.handshake = ResetHandshake(CALL_TIMEOUT, p["auto_reset_safety"])
         self.reset_future = None
         self.safety_future = None
         self.rejected = 0
@@ -112,7 +110,6 @@ class PolicyExecutor(Node):
         self.samples_under_policy = 0
         self.waiting_since = None  # monotonic time since when the executor waits for a new policy
         self.learner_converged = False
-        self.shutdown_requested = False
         # policies are taken only while the publisher check of `policy` is clear ('' ) -- not before its
         # first look-up either; when it clears, the subscription is made anew, so that the latched
         # policy of the expected learner is delivered again (transient_local)
@@ -291,7 +288,7 @@ class PolicyExecutor(Node):
         n = self.params["episodes"]
         if n and self.episodes_done >= n:
             self.get_logger().info(f"{self.episodes_done} episodes done; stopping")
-            self.shutdown_requested = True
+            self.request_shutdown()
             return
         spp = self.params["samples_per_policy"]
         if spp and self.samples_under_policy >= spp and not self.learner_converged:

@@ -43,7 +43,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -103,7 +102,7 @@ def _verdict(exc: frames.FrameError) -> safety.Verdict:
     return safety.Verdict(exc.reason, exc.signal, exc.value, exc.threshold, exc.text)
 
 
-class SafetyMonitor(Node):
+class SafetyMonitor(common.DexrlNode):
     def __init__(self):
         super().__init__("safety_monitor")
         p = self.params = common.declare_params(self, PARAMS)

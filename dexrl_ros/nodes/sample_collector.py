@@ -20,16 +20,14 @@ so a learner that missed them catches up (it skips the keys it has used).
 import sys
 import time
 
-from rclpy.node import Node
-
 from dexrl_msgs.msg import EpisodeSamples
 from dexrl_ros import fleet, training
 from dexrl_ros.nodes import fleet_io
 
 from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, TOPIC_COMMAND,
                                     TOPIC_EPISODES, TOPIC_FINGERTIPS, TOPIC_JOINT_STATES, TOPIC_POLICY, TOPIC_SAFETY,
-                                    TOPIC_TACTILE, TOPIC_TASK_STATE, Param, ParameterError, declare_params,
-                                    run_node)
+                                    TOPIC_TACTILE, TOPIC_TASK_STATE, DexrlNode, Param, ParameterError,
+                                    declare_params, run_node)
 
 NODE_NAME = "sample_collector"
 # republishing the bags on disk after a restart: at most this much work per tick (at least one
@@ -80,7 +78,7 @@ def _import_type(msgtype):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-class Collector(Node):
+class Collector(DexrlNode):
     def __init__(self):
         super().__init__(NODE_NAME)
         from dexrl_msgs.msg import EpisodeSummary
@@ -140,8 +138,9 @@ class Collector(Node):
                                                      fleet_io.samples_qos(self.p["samples_history"]))
         self._announce_newest_on_disk()
         self._republish = self._bags_to_republish()
-        if self._republish:
-            self._republish_timer = self.create_timer(REPUBLISH_PERIOD_S, self._on_republish)
+        # None: nothing to republish; else cancelled once the last bag is out
+        self._republish_timer = (self.create_timer(REPUBLISH_PERIOD_S, self._on_republish) if self._republish
+                                 else None)
         self.get_logger().info(f"recording {len(topics)} topics into {self.run_dir}/ "
                                f"(episodes cut on {task_topic}); hand '{self.hand}'"
                                + (f", episode samples on {self.pub_samples.topic_name}" if self.pub_samples else ""))
@@ -263,9 +262,9 @@ class Collector(Node):
                                f"end {s.reason_text} -> {s.bag_path}")
 
     def close(self):
-        rec = getattr(self, "recorder", None)
-        if rec is None or getattr(self, "closed", True):
+        if self.closed:
             return
+        rec = self.recorder
         self.closed = True
         for sub in self.subs:  # no message may reach the recorder after it closed (a .partial was left)
             self.destroy_subscription(sub)
