@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from rcl_interfaces.msg import SetParametersResult
+
 from dexrl_ros import launcher
 from dexrl_ros.nodes.common import Param, ParameterError
 
@@ -135,3 +137,94 @@ def test_launcher_exits_nonzero_when_a_node_dies(tmp_path, ros_env):
     assert r.returncode == 1, r.stdout + r.stderr
     assert "node safety_monitor died unexpectedly (exit code 2)" in r.stdout
     assert "[safety_monitor]" in r.stdout and "out of range" in r.stdout
+
+
+# -- live parameters: validate in the on-set callback, apply in the post-set one ---------------
+
+LIVE_SPECS = (
+    Param("limit", 10.0, "A limit that live changes may only lower.", 0.0, 100.0),
+    Param("mode", "a", "A choice.", choices=("a", "b")),
+    Param("box", [0.0, 1.0], "A list.", length=2),
+    Param("fixed", 1, "Read-only.", 0, 10, read_only=True),
+)
+
+
+def _live(ctx, refuse_after=False):
+    """A DexrlNode with LIVE_SPECS declared and live; ``log`` records, in order, what the
+    validator saw (the stored values and rclpy's parameter at that moment) and each on_change.
+    ``refuse_after``: one more on-set callback that refuses every change and that rclpy calls
+    after ours (rclpy calls the newest first, so it is added before live_params)."""
+    from dexrl_ros.nodes import common
+
+    node = common.DexrlNode("live_params_test", context=ctx)
+    values = common.declare_params(node, LIVE_SPECS)
+    log = []
+    if refuse_after:
+        node.add_on_set_parameters_callback(
+            lambda params: SetParametersResult(successful=False, reason="later callback says no"))
+
+    def validate(candidate):
+        log.append(("validate", dict(values), node.get_parameter("limit").value, dict(candidate)))
+        return "" if candidate["limit"] <= 10.0 else f"limit {candidate['limit']:g} above its start-up value 10"
+
+    def on_change(name, value):
+        log.append(("on_change", name, value, node.get_parameter(name).value))
+
+    common.live_params(node, LIVE_SPECS, values, on_change, validate=validate)
+    return node, values, log
+
+
+@pytest.fixture
+def live_node(rclpy_context):
+    node, values, log = _live(rclpy_context)
+    yield node, values, log
+    node.destroy_node()
+
+
+def _set(node, name, value):
+    from rclpy.parameter import Parameter as RclParameter
+
+    return node.set_parameters([RclParameter(name, value=value)])[0]
+
+
+def test_live_param_accepted_is_applied_only_after_the_set(live_node):
+    node, values, log = live_node
+    res = _set(node, "limit", 5.0)
+    assert res.successful, res.reason
+    assert values["limit"] == 5.0
+    (v_kind, seen_values, seen_param, candidate), (c_kind, name, value, stored) = log
+    assert v_kind == "validate" and c_kind == "on_change"
+    # while validating, neither our values nor rclpy's parameter had the new value yet ...
+    assert seen_values["limit"] == 10.0 and seen_param == 10.0 and candidate["limit"] == 5.0
+    # ... on_change ran once rclpy had stored it
+    assert (name, value, stored) == ("limit", 5.0, 5.0)
+    res = _set(node, "box", [2.0, 3.0])  # rclpy hands the value over as array('d'): stored as a list
+    assert res.successful and values["box"] == [2.0, 3.0] and isinstance(values["box"], list)
+
+
+@pytest.mark.parametrize("name,value,reason", [
+    ("limit", 20.0, "above its start-up value"),  # the node's cross-parameter rule (validate)
+    ("mode", "c", "one of"),  # Param.check in the on-set callback (choices are not in the descriptor)
+    ("limit", 500.0, ""),  # rclpy's own range check, before any callback
+    ("fixed", 2, "read-only"),  # rclpy: read_only
+])
+def test_live_param_refused_is_never_applied(live_node, name, value, reason):
+    node, values, log = live_node
+    before = dict(values)
+    res = _set(node, name, value)
+    assert not res.successful
+    assert reason in res.reason
+    assert values == before
+    assert node.get_parameter(name).value == before[name]
+    assert not [e for e in log if e[0] == "on_change"]
+
+
+def test_live_param_refused_by_a_later_callback_is_not_applied(rclpy_context):
+    """Our on-set callback accepts the value, but a later one refuses it: the set fails, so
+    nothing may have been applied (a node that applied in the on-set callback would have)."""
+    node, values, log = _live(rclpy_context, refuse_after=True)
+    res = _set(node, "limit", 5.0)
+    assert not res.successful and res.reason == "later callback says no"
+    assert [e[0] for e in log] == ["validate"]  # ours ran and accepted ...
+    assert values["limit"] == 10.0 and node.get_parameter("limit").value == 10.0  # ... nothing applied
+    node.destroy_node()
