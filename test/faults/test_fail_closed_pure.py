@@ -155,8 +155,23 @@ def test_limits_floors():
     assert not SafetyLimits().loosened(floor)
     assert not SafetyLimits(pdc_emergency=2200.0, workspace_lower=(0.04, -0.03, -0.06)).loosened(floor), "tighter is fine"
     for kw in ({"pdc_emergency": 2300.0}, {"pressure_fingers": ("index",)}, {"workspace_upper": (0.5, 0.09, 0.13)},
-               {"stale_timeout": 5.0}, {"action_upper": (0.2, 0.1)}):
+               {"stale_timeout": 5.0}, {"action_upper": (0.2, 0.1)}, {"workspace_fingers": ("index", "thumb")}):
         assert SafetyLimits(**kw).loosened(floor), kw
+
+
+def test_limits_module_is_ros_free_and_reexported():
+    """SafetyLimits lives in dexrl_ros.safety_limits (split from safety.py); dexrl_ros.safety
+    keeps the names, and neither module pulls in ROS."""
+    import subprocess
+    import sys
+
+    code = ("import sys, dexrl_ros.safety as s, dexrl_ros.safety_limits as l; "
+            "assert s.SafetyLimits is l.SafetyLimits and s.MAX_INPUT_RATE_CEILING == l.MAX_INPUT_RATE_CEILING; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('rclpy', 'rcl_interfaces', 'dexrl_msgs', 'rosidl_runtime_py', 'rpyutils')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout
 
 
 def test_list_parameter_takes_rclpy_arrays():
@@ -299,7 +314,9 @@ def test_frame_gate_ignores_odd_counters_and_detects_a_stall():
 
 
 @FAST
-@given(seqs=st.lists(st.integers(0, 2**64 - 1), max_size=400))
+# 41 and 42 excluded: they would put a part of frame 42 in before the "real" pair below (hypothesis
+# found seqs=[42]: the tactile part 42 pairs with the tips part 42 at once, as it should)
+@given(seqs=st.lists(st.integers(0, 2**64 - 1).filter(lambda s: s not in (41, 42)), max_size=400))
 def test_frame_pairs_stay_bounded_and_pair_a_real_frame(seqs):
     p = frames.FramePairs(capacity=16)
     for s in seqs:
