@@ -28,6 +28,9 @@ def to_msg(ep: fleet.FleetEpisode, stamp=None):
     m = EpisodeSamples()
     if stamp is not None:
         m.header.stamp = stamp
+    # fleet.encode is the one field table of EpisodeSamples (fleet.decode reads the same names):
+    # setattr over it is the converter, not a switch on names. A rosidl message has __slots__, so
+    # a name the .msg lacks raises AttributeError here (EpisodeSamples(**fields) only asserts it)
     for k, v in fleet.encode(ep).items():
         setattr(m, k, v)
     return m
