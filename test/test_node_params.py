@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from rcl_interfaces.msg import SetParametersResult
 
 from dexrl_ros import launcher
