@@ -324,7 +324,8 @@ class _Rig:
         end = time.monotonic() + timeout
         while True:
             now = time.monotonic()
-            if self.pumping and self.oneway_left > 0 and now >= self.oneway_next and self.pub_o.get_subscription_count():
+            if (self.pumping and self.oneway_left > 0 and now >= self.oneway_next
+                    and self.pub_o.get_subscription_count()):
                 t = time.time_ns()
                 from builtin_interfaces.msg import Time
 
@@ -397,9 +398,11 @@ def measure_hook(node, trials, log_path, env, pdc_emergency=2280.0):
             seen += 1
     t_end = time.time()
     oneway = rig.finish()
-    rate = sum(1 for e in _entries(log_path) if e["applied"] and t_start <= e["wall"] < t_end) / max(t_end - t_start, 1e-9)
+    applied = sum(1 for e in _entries(log_path) if e["applied"] and t_start <= e["wall"] < t_end)
+    rate = applied / max(t_end - t_start, 1e-9)
     return {"hand_ms": np.array(hand), "monitor_ms": np.array(mon), "oneway_ms": np.array(oneway),
-            "graph_applied_per_s": round(rate, 1), "applied_on_over_pressure": applied_over, "trips_seen": seen, "trials": trials,
+            "graph_applied_per_s": round(rate, 1), "applied_on_over_pressure": applied_over, "trips_seen": seen,
+            "trials": trials,
             "first_decision_reasons": {str(k): v for k, v in sorted(reasons_first.items())}}
 
 
@@ -496,7 +499,8 @@ def _hook_condition(cond, node, env, log_dir, args):
     print(f"{cond:>14}: hand view median {res['hand_ms']['median']} ms, p99 {res['hand_ms']['p99']} ms; monitor "
           f"view median {res['monitor_ms']['median']} ms, p99 {res['monitor_ms']['p99']} ms; trips seen "
           f"{res['trips_seen']}/{res['trials']}; bare DDS one-way median {res['dds_oneway_ms']['median']} ms, p99 "
-          f"{res['dds_oneway_ms']['p99']} ms; {json.dumps({k: v for k, v in r.items() if k not in ('trips_seen', 'trials')})}",
+          f"{res['dds_oneway_ms']['p99']} ms; "
+          f"{json.dumps({k: v for k, v in r.items() if k not in ('trips_seen', 'trials')})}",
           flush=True)
     return res
 
@@ -548,7 +552,8 @@ def main():
                     _node("sample_collector", env, log_dir, {"output_dir": f"{log_dir}/bags"}),
                     _node("learner", env, log_dir, {"checkpoint": f"{log_dir}/ck.npz", "policy_out": "''",
                                                     "progress_csv": "''", "stop_when_converged": "false"}),
-                    _node("policy_executor", env, log_dir, {"samples_per_policy": 0, "episode_id_file": f"{log_dir}/ids.json"}),
+                    _node("policy_executor", env, log_dir,
+                          {"samples_per_policy": 0, "episode_id_file": f"{log_dir}/ids.json"}),
                 ]
                 time.sleep(8.0)  # the graph up and stepping
             if cond == "flood" and not flood:
@@ -557,7 +562,8 @@ def main():
                                f"{log_dir}/flood_pub.log")]
                 time.sleep(3.0)
             estop, oneway, sps = measure(node, args.trials, args.rate, cond != "idle", log_dir, env)
-            results[cond] = {"estop_ms": _fig(estop), "dds_oneway_ms": _fig(oneway), "graph_samples_per_s": round(sps, 1)}
+            results[cond] = {"estop_ms": _fig(estop), "dds_oneway_ms": _fig(oneway),
+                             "graph_samples_per_s": round(sps, 1)}
             print(f"{cond:>6}: e-stop latency median {results[cond]['estop_ms']['median']} ms, p99 "
                   f"{results[cond]['estop_ms']['p99']} ms ({estop.size} trips); bare DDS one-way median "
                   f"{results[cond]['dds_oneway_ms']['median']} ms, p99 {results[cond]['dds_oneway_ms']['p99']} ms; "

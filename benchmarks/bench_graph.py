@@ -102,7 +102,8 @@ def graph_rate(backend, n, domain, log_dir, learning=False):
                                                          "stop_when_converged": "false", "resume": "false",
                                                          **({} if learning else {"samples_per_iteration": 10**8})}),
         _start("policy_executor", env, log_dir, "policy_executor.yaml",
-               {"episode_id_file": str(Path(log_dir) / f"ids{domain}.json"), **({} if learning else {"samples_per_policy": 0})}),
+               {"episode_id_file": str(Path(log_dir) / f"ids{domain}.json"),
+                **({} if learning else {"samples_per_policy": 0})}),
     ]
     os.environ.update(env)
     rclpy.init()
@@ -203,7 +204,8 @@ def latencies(trials, domain, log_dir, rate=100.0):
             rclpy.spin_once(node, timeout_sec=0.001)
         return pred()
 
-    spin_until(lambda: pub_t.get_subscription_count() and pub_o.get_subscription_count() and reset.service_is_ready(), 30)
+    spin_until(lambda: pub_t.get_subscription_count() and pub_o.get_subscription_count()
+               and reset.service_is_ready(), 30)
     estop, seq, period = [], 0, 1.0 / rate
     nxt = time.monotonic()
     try:
@@ -272,7 +274,8 @@ def main():
               f"= {lrate:.0f} samples/s")
         extra["samples_per_s_learning"] = round(lrate, 1)
     estop, oneway = latencies(args.trials, domains[1], log_dir)
-    print(f"e-stop latency over {estop.size} trips: median {np.median(estop):.3f} ms, p99 {np.percentile(estop, 99):.3f} ms")
+    print(f"e-stop latency over {estop.size} trips: median {np.median(estop):.3f} ms, "
+          f"p99 {np.percentile(estop, 99):.3f} ms")
     print(f"bare DDS one-way over {oneway.size} messages: median {np.median(oneway):.3f} ms, "
           f"p99 {np.percentile(oneway, 99):.3f} ms")
     print(f"(logs in {log_dir})")

@@ -59,7 +59,8 @@ def run(backend, n_steps, seed=0):
         c_step += time.process_time() - cs
         k += 1
         if ev["code"] != task.NONE or k >= ep_len:
-            reasons[ev["reason"] if ev["code"] else "truncated"] = reasons.get(ev["reason"] if ev["code"] else "truncated", 0) + 1
+            why = ev["reason"] if ev["code"] else "truncated"
+            reasons[why] = reasons.get(why, 0) + 1
             episodes += 1
             k = 0
             tr = time.perf_counter()
@@ -95,7 +96,8 @@ def main(argv=None):
             f"{r['episodes']} episodes: {r['end_reasons']})"
         )
     rt = res["mujoco"]["steps_per_s"] * res["mujoco"]["control_dt"]
-    print(f"MuJoCo real-time factor: {rt:.1f}x at {1 / res['mujoco']['control_dt']:.0f} Hz, {res['mujoco']['substeps']} sub-steps")
+    print(f"MuJoCo real-time factor: {rt:.1f}x at {1 / res['mujoco']['control_dt']:.0f} Hz, "
+          f"{res['mujoco']['substeps']} sub-steps")
     out = {
         "mujoco_steps_per_s": round(res["mujoco"]["steps_per_s"], 1),
         "kinematic_steps_per_s": round(res["kinematic"]["steps_per_s"], 1),

@@ -111,7 +111,8 @@ def run(args):
                          title=f"Learning curve, {hands} (cf. thesis Fig 4.7)")
     plots.policy_field(out / "policy.json", out / "policy_field.png")
     n_ep = len(list(out.glob("episodes/episode_*"))) + len(list(out.glob("hand*/episodes/episode_*")))
-    print(f"dexrl demo: done in {elapsed:.0f} s: {int(p['iteration'][-1])} iterations, {int(p['samples'][-1])} samples, "
+    print(f"dexrl demo: done in {elapsed:.0f} s: {int(p['iteration'][-1])} iterations, "
+          f"{int(p['samples'][-1])} samples, "
           f"{n_ep} episode bags; average reward {p['average_reward'][0]:.3f} (first batch) -> "
           f"{p['average_reward'][-1]:.3f} (last), tr(Sigma) {p['trace_sigma'][-1]:.2e}")
     print(f"dexrl demo: wrote {out / 'learning_curve.png'}, {out / 'policy_field.png'}, {out / 'policy.json'}")

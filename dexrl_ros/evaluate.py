@@ -65,7 +65,8 @@ def run_episode(hand, runner, episode, seed, width=None, keep_trace=False):
     last = tail[-TAIL:]
     rec = {"episode": episode, "seed": seed, "steps": len(tr["t"]), "end": end,
            "reward": float(np.mean(rewards)) if rewards else float("nan"), "rewards": len(rewards),
-           "abs_p_end": float(np.mean([t[1] for t in last])), "abs_dx_end_mm": float(np.mean([t[0] for t in last])) * 1000,
+           "abs_p_end": float(np.mean([t[1] for t in last])),
+           "abs_dx_end_mm": float(np.mean([t[0] for t in last])) * 1000,
            "oscillation": osc.as_dict(), "dynamics": dict(hand.dynamics)}
     if keep_trace:
         rec["trace"] = {k: np.asarray(v) for k, v in tr.items()}
@@ -77,7 +78,8 @@ def summarise(records, width, invalid_starts=0):
     ends = Counter(r["end"] for r in records if r["end"] != "none")
     rms = [r["oscillation"]["rms_hp"] for r in records if np.isfinite(r["oscillation"]["rms_hp"])]
     hz = [r["oscillation"]["dominant_hz"] for r in records if np.isfinite(r["oscillation"]["dominant_hz"])]
-    sc = [r["oscillation"]["sign_changes_per_s"] for r in records if np.isfinite(r["oscillation"]["sign_changes_per_s"])]
+    sc = [r["oscillation"]["sign_changes_per_s"] for r in records
+          if np.isfinite(r["oscillation"]["sign_changes_per_s"])]
     n_rewards = sum(r["rewards"] for r in records)
     return {
         "width": float(width), "episodes": len(records), "invalid_starts": int(invalid_starts),

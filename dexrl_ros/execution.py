@@ -27,7 +27,8 @@ from dexrl_ros.sim import task
 # TaskState.REASON_* (0..3 equal dexrl_ros.sim.task codes): the one table is dexrl_ros.reasons
 REASON_NONE, REASON_OVER_PRESSURE = reasons.TASK_NONE, reasons.TASK_OVER_PRESSURE
 REASON_WORKSPACE_EXIT, REASON_CONTACT_LOST = reasons.TASK_WORKSPACE_EXIT, reasons.TASK_CONTACT_LOST
-REASON_TIMEOUT, REASON_SAFETY_STOP, REASON_ABORTED = reasons.TASK_TIMEOUT, reasons.TASK_SAFETY_STOP, reasons.TASK_ABORTED
+REASON_TIMEOUT, REASON_SAFETY_STOP = reasons.TASK_TIMEOUT, reasons.TASK_SAFETY_STOP
+REASON_ABORTED = reasons.TASK_ABORTED
 REASON_BAD_FRAME = reasons.TASK_BAD_FRAME
 REASON_TEXT = reasons.TASK_TEXT
 
@@ -95,7 +96,8 @@ class EpisodeRunner:
         self.explore = bool(explore)
         self.rng = np.random.default_rng(seed)
         self.fixed_dx_desired = task_cfg["task"]["dx_desired"] if dx_desired is None else float(dx_desired)
-        self.sample_ctx = task_cfg["task"]["sample_dx_desired"] if sample_dx_desired is None else bool(sample_dx_desired)
+        self.sample_ctx = (task_cfg["task"]["sample_dx_desired"] if sample_dx_desired is None
+                           else bool(sample_dx_desired))
         self.policy = None
         self.episode_id = 0
         self.active = False
@@ -158,7 +160,8 @@ class EpisodeRunner:
             out.samples.append(self._sample(pstep, pseq, praw, pstate, paction, r, pid))
             self._prev = None
             if code != task.NONE:
-                text = REASON_TEXT[code] + (f": {obs.safety_text}" if obs.safety_text and code == REASON_SAFETY_STOP else "")
+                text = REASON_TEXT[code] + (f": {obs.safety_text}"
+                                            if obs.safety_text and code == REASON_SAFETY_STOP else "")
                 r_term = r - float(cfg["task"]["terminal_cost"])
                 out.samples.append(self._sample(self.step, obs.seq, raw, state, np.zeros(2), r_term, pid,
                                                 terminal=True, reason=code, reason_text=text))

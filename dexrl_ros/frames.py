@@ -104,7 +104,8 @@ def _counts(values, name, finger, shape):
     a = np.asarray(values, dtype=float)
     if a.shape != shape:
         raise FrameError(reasons.OUT_OF_RANGE, f"{finger}.{name}",
-                         f"{name} of {finger} has {a.size} values, expected {int(np.prod(shape))}", a.size, np.prod(shape))
+                         f"{name} of {finger} has {a.size} values, expected {int(np.prod(shape))}",
+                         a.size, np.prod(shape))
     if not np.all(np.isfinite(a)):
         raise FrameError(reasons.NON_FINITE, f"{finger}.{name}", f"{name} of {finger} is not finite", math.nan)
     if a.size and (a.max() > ADC_MAX or a.min() < 0):
@@ -127,7 +128,8 @@ def tactile(msg) -> Tactile:
     for i, b in enumerate(fingers):
         if str(b.finger_name) != names[i]:
             raise FrameError(reasons.UNKNOWN_FINGER, f"tactile.fingers[{i}].finger_name",
-                             f"tactile: fingers[{i}] is named {str(b.finger_name)!r} but finger_names[{i}] is {names[i]!r}")
+                             f"tactile: fingers[{i}] is named {str(b.finger_name)!r} "
+                             f"but finger_names[{i}] is {names[i]!r}")
     order = finger_order(names, "tactile")
     rows = {k: [] for k in ("pdc", "tdc", "tac", "pac", "electrodes")}
     for f, j in zip(FINGERS, order):
@@ -148,11 +150,13 @@ def tips(msg) -> Tips:
     order = finger_order(names, "fingertips")
     if len(positions) != len(names):
         raise FrameError(reasons.OUT_OF_RANGE, "fingertips.positions",
-                         f"fingertips: {len(positions)} positions for {len(names)} finger names", len(positions), len(names))
+                         f"fingertips: {len(positions)} positions for {len(names)} finger names",
+                         len(positions), len(names))
     try:
         xyz = np.array([[float(p.x), float(p.y), float(p.z)] for p in positions])[order]
     except (TypeError, ValueError, AttributeError) as exc:
-        raise FrameError(reasons.OUT_OF_RANGE, "fingertips.positions", f"fingertips: positions unreadable ({exc})") from None
+        raise FrameError(reasons.OUT_OF_RANGE, "fingertips.positions",
+                         f"fingertips: positions unreadable ({exc})") from None
     bad = np.argwhere(~np.isfinite(xyz))
     if bad.size:
         f = FINGERS[int(bad[0][0])]

@@ -113,7 +113,8 @@ def exit_decision(graph: Graph, name: str, returncode, shutting_down: bool = Fal
         return ExitDecision(True, 0, f"{name} finished; shutting the graph down")
     if returncode == 0 and spec.may_exit:
         return ExitDecision(False, 0, f"{name} exited with 0")
-    how = f"killed by signal {-returncode}" if isinstance(returncode, int) and returncode < 0 else f"exit code {returncode}"
+    signalled = isinstance(returncode, int) and returncode < 0
+    how = f"killed by signal {-returncode}" if signalled else f"exit code {returncode}"
     return ExitDecision(True, 1, f"node {name} died unexpectedly ({how}); shutting the graph down")
 
 

@@ -250,7 +250,8 @@ def run_study(seed=1, episodes=50, calibration_episodes=20, out=None, log=print,
         policies[name], histories[name] = train_policy(backend, sim_over, seed, max_iterations=max_iterations)
         log(f"  '{name}': {len(histories[name])} iterations, last batch reward {histories[name][-1][0]:.3f}, "
             f"{time.monotonic() - t:.0f} s")
-    info["training"] = {k: {"iterations": len(h), "batch_rewards": [round(r, 4) for r, _ in h]} for k, h in histories.items()}
+    info["training"] = {k: {"iterations": len(h), "batch_rewards": [round(r, 4) for r, _ in h]}
+                        for k, h in histories.items()}
     log(f"evaluating {len(policies)} policies x {len(CONDITIONS)} conditions x {episodes} episodes ...")
     rows = evaluate_policies(policies, episodes, keep_traces=out is not None)
     results = {p: {c: cell(r) for c, r in row.items()} for p, row in rows.items()}

@@ -51,7 +51,8 @@ def calibration_png(path, cal):
         r = recs[order[len(order) // 2]]
         o = r["oscillation"]
         _trace_axes(axes, r["trace"], f"{kind}: rms {o['rms_hp']:.2f}, {o['dominant_hz']:.1f} Hz, "
-                    f"{o['sign_changes_per_s']:.0f} reversals/s -> {'oscillating' if o['oscillating'] else 'not oscillating'}",
+                    f"{o['sign_changes_per_s']:.0f} reversals/s -> "
+                    f"{'oscillating' if o['oscillating'] else 'not oscillating'}",
                     color)
     _finish(fig, axes, "Calibration on the stick-slip hand (joint friction 0.03 N m sliding, 0.06 N m breakaway): "
             f"threshold rms {oscillation.THRESHOLD_RMS}")
@@ -83,7 +84,8 @@ def failing_surviving_png(path, rows, failing="kinematic", surviving="randomised
         r = rows[pol][cond]["episode_records"][i]
         o = r["oscillation"]
         _trace_axes(axes, r["trace"], f"{pol} policy: end {r['end']}, rms {o['rms_hp']:.2f}, "
-                    f"|p~| end {r['abs_p_end']:.2f} -> {'oscillating' if o['oscillating'] else 'not oscillating'}", color)
+                    f"|p~| end {r['abs_p_end']:.2f} -> {'oscillating' if o['oscillating'] else 'not oscillating'}",
+                    color)
     _finish(fig, axes, f"Held-out condition '{cond}', episode {i} (the same start for both policies)")
     fig.savefig(path, dpi=90)
     plt.close(fig)

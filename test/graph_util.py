@@ -25,7 +25,8 @@ class NodeProcess:
         self.log_path = Path(tmp_path) / f"{executable}.{time.monotonic_ns()}.log"
         cmd = [str(BIN / executable), "--ros-args"]
         if params_file is not None:
-            cmd += ["--params-file", str(ROOT / "config" / params_file) if "/" not in str(params_file) else str(params_file)]
+            cmd += ["--params-file",
+                    str(ROOT / "config" / params_file) if "/" not in str(params_file) else str(params_file)]
         for k, v in (params or {}).items():
             cmd += ["-p", f"{k}:={_fmt(v)}"]
         cmd += list(ros_args)

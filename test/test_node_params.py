@@ -20,7 +20,7 @@ NODES = ["hand_driver", "safety_monitor", "policy_executor", "sample_collector",
 
 def _params(node):
     mod = importlib.import_module(f"dexrl_ros.nodes.{node}")
-    specs = getattr(mod, "PARAMS")
+    specs = mod.PARAMS
     return {p.name: p for p in specs}
 
 

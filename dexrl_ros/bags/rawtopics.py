@@ -6,10 +6,11 @@ The samples are computed by the policy executor's own logic, :meth:`dexrl_ros.ex
 EpisodeRunner.on_messages` (the one frame converter :mod:`dexrl_ros.frames`, then the task
 functions of :mod:`dexrl_ros.sim.task`), driven with the recorded commands instead of a policy. A
 frame the converter rejects (an unknown or missing finger, pdc above 4095, NaN positions, ...)
-ends its episode there exactly as it ends it in the executor (REASON_BAD_FRAME). The rebuilt task states are therefore the ones the
-executor would have published: r_k is eq 4.2 on the state s_{k+1} that a_k led to (with a_k's
-cost); a frame that ends the episode (over-pressure, workspace exit, contact lost, safety stop)
-gives a terminal sample with r_k minus the terminal cost.
+ends its episode there exactly as it ends it in the executor (REASON_BAD_FRAME). The rebuilt task
+states are therefore the ones the executor would have published: r_k is eq 4.2 on the state
+s_{k+1} that a_k led to (with a_k's cost); a frame that ends the episode (over-pressure,
+workspace exit, contact lost, safety stop) gives a terminal sample with r_k minus the terminal
+cost.
 
 Alignment: a command carries the sensor frame counter ``seq`` it was computed from, its
 ``episode_id`` and ``step``; tactile and fingertip frames of one instant share ``seq``. When the

@@ -15,8 +15,10 @@ def register(subparsers):
     r.add_argument("--kills", type=int, default=None, help="number of kills (default 5, --full: 50)")
     r.add_argument("--seed", type=int, default=0, help="seed of the victims, moments, injections and the graph")
     r.add_argument("--backend", choices=("mujoco", "kinematic"), default="mujoco")
-    r.add_argument("--workdir", type=Path, default=None, help="folder for logs, bags, checkpoint (default: a new temp dir)")
-    r.add_argument("--thesis-grid", action="store_true", help="the learner on the thesis grid (D = 675) instead of 3x3x2 x 2x2")
+    r.add_argument("--workdir", type=Path, default=None,
+                   help="folder for logs, bags, checkpoint (default: a new temp dir)")
+    r.add_argument("--thesis-grid", action="store_true",
+                   help="the learner on the thesis grid (D = 675) instead of 3x3x2 x 2x2")
     r.add_argument("--quiet", action="store_true", help="only the table and the summary line")
     r.set_defaults(func=_cmd_run)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

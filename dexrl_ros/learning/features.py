@@ -293,7 +293,8 @@ def features_from_dict(d, max_features=MAX_FEATURES):
     feature_count(d, max_features)
     kind = d["kind"]
     if kind == "product":
-        return ProductFeatures(features_from_dict(d["state"], max_features), features_from_dict(d["action"], max_features))
+        return ProductFeatures(features_from_dict(d["state"], max_features),
+                               features_from_dict(d["action"], max_features))
     if kind not in ("grid", "centres"):
         raise ValueError(f"features.kind: unknown kind {kind!r}")
     variances = np.asarray(d["variances"], dtype=float).ravel()

@@ -58,7 +58,8 @@ class HandObservation:
 
     def copy(self):
         return dataclasses.replace(
-            self, **{f.name: np.copy(getattr(self, f.name)) for f in dataclasses.fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
+            self, **{f.name: np.copy(getattr(self, f.name)) for f in dataclasses.fields(self)
+                     if isinstance(getattr(self, f.name), np.ndarray)}
         )
 
 
@@ -224,7 +225,8 @@ class HandBackend(abc.ABC):
         if object_width is not None:
             w = float(object_width)
             if not np.isfinite(w) or w < WIDTH_MIN or w > WIDTH_MAX:
-                raise ValueError(f"object_width must be a finite width in [{WIDTH_MIN}, {WIDTH_MAX}] m, got {object_width!r}")
+                raise ValueError(f"object_width must be a finite width in [{WIDTH_MIN}, {WIDTH_MAX}] m, "
+                                 f"got {object_width!r}")
             return w
         rng_w = self.cfg["object"]["width_range"]
         if rng_w is not None:
@@ -247,7 +249,7 @@ class HandBackend(abc.ABC):
     def observation(self) -> HandObservation:
         ...
 
-    def close(self):
+    def close(self):  # noqa: B027 (optional: a backend without resources has nothing to close)
         pass
 
     def _observation(self, q, qdot, effort, targets, tips, frame, force, object_position):

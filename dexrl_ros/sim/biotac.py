@@ -81,7 +81,8 @@ class BioTacModel:
         self._g_over_S = p["pdc_gain"] / p["pdc_saturation"]
         self._pac_matrix = p["pac_gain"] * np.vstack([self._ak, self._ramp])
         self._noise_scale = np.concatenate(
-            [[p["pdc_noise"], p["tdc_noise"], p["tac_noise"]], np.full(N_PAC, p["pac_noise"]), np.full(N_ELECTRODES, p["electrode_noise"])]
+            [[p["pdc_noise"], p["tdc_noise"], p["tac_noise"]], np.full(N_PAC, p["pac_noise"]),
+             np.full(N_ELECTRODES, p["electrode_noise"])]
         )
         self._base_row = np.concatenate(
             [[p["pdc_baseline"], p["tdc_baseline"], p["tac_baseline"]], np.full(N_PAC, p["pac_baseline"]), self.e_base]
@@ -133,4 +134,5 @@ class BioTacModel:
         out[:, 3 + N_PAC :] += resp
         np.clip(out, 0.0, ADC_MAX + 0.499, out=out)
         qv = out.astype(np.int32)  # truncation of x + 0.5: rounding to the nearest count
-        return {"pdc": qv[:, 0], "tdc": qv[:, 1], "tac": qv[:, 2], "pac": qv[:, 3 : 3 + N_PAC], "electrodes": qv[:, 3 + N_PAC :]}
+        return {"pdc": qv[:, 0], "tdc": qv[:, 1], "tac": qv[:, 2], "pac": qv[:, 3 : 3 + N_PAC],
+                "electrodes": qv[:, 3 + N_PAC :]}

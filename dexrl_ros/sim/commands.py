@@ -36,7 +36,8 @@ def register(subparsers):
                    help="random actions, zero actions, or a simple proportional stabiliser")
     t.add_argument("--config", default=None)
     t.set_defaults(func=cmd_trace)
-    pc = sub.add_parser("pressure", help="Fig 4.4: kinematic pressure model vs the MuJoCo hand's avg(p) over tip distance")
+    pc = sub.add_parser("pressure",
+                        help="Fig 4.4: kinematic pressure model vs the MuJoCo hand's avg(p) over tip distance")
     pc.add_argument("--out", default="sim_pressure.png")
     pc.add_argument("--seed", type=int, default=0)
     pc.add_argument("--config", default=None)
@@ -67,7 +68,8 @@ def cmd_render(args):
 
     try:
         _mkdir_for(args.out)
-        info = render_png(args.out, width=args.width, height=args.height, camera=args.camera, seed=args.seed, config=args.config)
+        info = render_png(args.out, width=args.width, height=args.height, camera=args.camera, seed=args.seed,
+                          config=args.config)
     except ValueError as exc:
         print(f"dexrl sim render: {exc}", file=sys.stderr)
         return 2

@@ -267,12 +267,14 @@ def validate(cfg):
         )
     o = "object."
     if cfg["object"]["shape"] not in SHAPES:
-        raise ValueError(f"configuration parameter 'object.shape' must be one of {SHAPES}, got {cfg['object']['shape']!r}")
+        raise ValueError(f"configuration parameter 'object.shape' must be one of {SHAPES}, "
+                         f"got {cfg['object']['shape']!r}")
     _num(cfg, o + "width", lo=WIDTH_MIN, hi=WIDTH_MAX)
     if cfg["object"]["width_range"] is not None:
         a, b = _interval(cfg, o + "width_range")
         if a < WIDTH_MIN or b > WIDTH_MAX:
-            raise ValueError(f"configuration parameter 'object.width_range' must lie within [{WIDTH_MIN}, {WIDTH_MAX}] m")
+            raise ValueError(f"configuration parameter 'object.width_range' must lie within "
+                             f"[{WIDTH_MIN}, {WIDTH_MAX}] m")
     _num(cfg, o + "depth", lo=0.005, hi=0.1)
     _num(cfg, o + "length", lo=0.005, hi=0.2)
     _num(cfg, o + "mass", lo=0.0, lo_open=True, hi=2.0)

@@ -142,7 +142,8 @@ class PinchStabilizeEnv(gymnasium.Env):
         cfg = load_config(config)
         if backend is not None:
             if backend not in ("mujoco", "kinematic"):
-                raise ValueError(f"unknown backend {backend!r}: parameter 'backend' must be one of ('mujoco', 'kinematic')")
+                raise ValueError(f"unknown backend {backend!r}: "
+                                 "parameter 'backend' must be one of ('mujoco', 'kinematic')")
             cfg["backend"] = backend
         # only the MuJoCo backend has a scene to render; the instance says so (check_env reads it)
         self.metadata = dict(type(self).metadata, render_modes=["rgb_array"] if cfg["backend"] == "mujoco" else [])

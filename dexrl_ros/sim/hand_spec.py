@@ -148,7 +148,8 @@ class Chain:
             ax, ay, az = self._axes[i]
             if jacobian:
                 axes_w.append(
-                    (R[0] * ax + R[1] * ay + R[2] * az, R[3] * ax + R[4] * ay + R[5] * az, R[6] * ax + R[7] * ay + R[8] * az)
+                    (R[0] * ax + R[1] * ay + R[2] * az, R[3] * ax + R[4] * ay + R[5] * az,
+                     R[6] * ax + R[7] * ay + R[8] * az)
                 )
                 points.append((px, py, pz))
             k = self._axis_kind[i]
@@ -247,10 +248,16 @@ def _mul_axis(R, kind, angle):
     c, s = math.cos(angle), math.sin(angle)
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
     if kind == 1:
-        return (c * r0 - s * r2, r1, s * r0 + c * r2, c * r3 - s * r5, r4, s * r3 + c * r5, c * r6 - s * r8, r7, s * r6 + c * r8)
+        return (c * r0 - s * r2, r1, s * r0 + c * r2,
+                c * r3 - s * r5, r4, s * r3 + c * r5,
+                c * r6 - s * r8, r7, s * r6 + c * r8)
     if kind == 0:
-        return (r0, c * r1 + s * r2, -s * r1 + c * r2, r3, c * r4 + s * r5, -s * r4 + c * r5, r6, c * r7 + s * r8, -s * r7 + c * r8)
-    return (c * r0 + s * r1, -s * r0 + c * r1, r2, c * r3 + s * r4, -s * r3 + c * r4, r5, c * r6 + s * r7, -s * r6 + c * r7, r8)
+        return (r0, c * r1 + s * r2, -s * r1 + c * r2,
+                r3, c * r4 + s * r5, -s * r4 + c * r5,
+                r6, c * r7 + s * r8, -s * r7 + c * r8)
+    return (c * r0 + s * r1, -s * r0 + c * r1, r2,
+            c * r3 + s * r4, -s * r3 + c * r4, r5,
+            c * r6 + s * r7, -s * r6 + c * r7, r8)
 
 
 def _rot_tuple(x, y, z, angle):

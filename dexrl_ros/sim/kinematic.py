@@ -13,10 +13,11 @@ The pressure is a function of the thumb-index tip distance d = |(dx, dz)| alone,
 segments (Fig 4.4, ``task.kinematic_pressure``): over-pressure plateau I, steep rise II, the
 optimum p_d at the II/III border, gentle rise III, no contact IV. First contact is at
 d0 = object width + ``hand_spec.CONTACT_OFFSET`` (~22 mm: index BioTac radius + the tilted
-thumb BioTac's extent + contact margin, the same geometry as the MuJoCo hand). Index and thumb (and the middle finger, which mimics the
-index) get that pressure, the ring finger none; the BioTac model then adds its noise and the
-other channels. The contact direction fed to the electrode model is the direction to the
-opposing tip expressed in the nominal pinch orientation of the sensor.
+thumb BioTac's extent + contact margin, the same geometry as the MuJoCo hand). Index and thumb
+(and the middle finger, which mimics the index) get that pressure, the ring finger none; the
+BioTac model then adds its noise and the other channels. The contact direction fed to the
+electrode model is the direction to the opposing tip expressed in the nominal pinch orientation
+of the sensor.
 """
 
 import math

@@ -58,7 +58,8 @@ def run_episode(backend="kinematic", seed=0, policy="random", config=None, steps
     try:
         rng = np.random.default_rng(seed)
         _, info = env.reset(seed=seed)
-        rec = {k: [] for k in ("t", "dx", "dz", "p_index", "p_thumb", "p_middle", "p_ring", "avg_p", "a1", "a2", "reward")}
+        rec = {k: [] for k in ("t", "dx", "dz", "p_index", "p_thumb", "p_middle", "p_ring", "avg_p", "a1", "a2",
+                               "reward")}
 
         def add(info, a, r):
             rec["t"].append(info["time"])
@@ -129,7 +130,8 @@ def trace_png(path, backend="kinematic", seed=0, policy="random", config=None):
     ax.set_xlabel("time (s)")
     ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(
-        f"{backend} backend, seed {seed}, {ep['width'] * 1000:.1f} mm object, {len(t) - 1} steps, end: {ep['reason']}", fontsize=10
+        f"{backend} backend, seed {seed}, {ep['width'] * 1000:.1f} mm object, {len(t) - 1} steps, end: {ep['reason']}",
+        fontsize=10,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -138,7 +140,8 @@ def trace_png(path, backend="kinematic", seed=0, policy="random", config=None):
     return f"{len(t) - 1} steps, end {ep['reason']}, return {ret:.2f}"
 
 
-def width_sweep(backend="mujoco", widths=(0.02, 0.025, 0.03, 0.035, 0.04, 0.045), episodes=20, policy="pcontrol", config=None, seed=0):
+def width_sweep(backend="mujoco", widths=(0.02, 0.025, 0.03, 0.035, 0.04, 0.045), episodes=20, policy="pcontrol",
+                config=None, seed=0):
     """Does one fixed policy fit various object widths? Per width: mean return, mean episode
     length and end reasons of ``episodes`` episodes (seeds seed .. seed+episodes-1)."""
     from .env import make_env
@@ -232,12 +235,15 @@ def pressure_curve_png(path, config=None, seed=0):
     rec = np.array(rec)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ax.plot(1000 * ds, ps, "k", lw=2, label="kinematic model (Fig 4.4)")
-    for seg, x, txt in (("I", d0 - 0.0065, "I"), ("II", d0 - 0.004, "II"), ("III", d0 - 0.0015, "III"), ("IV", d0 + 0.001, "IV")):
+    for seg, x, txt in (("I", d0 - 0.0065, "I"), ("II", d0 - 0.004, "II"), ("III", d0 - 0.0015, "III"),
+                        ("IV", d0 + 0.001, "IV")):
         ax.text(1000 * x, cfg["kinematic"]["p_max"] * 1.05, txt, ha="center", fontsize=11)
     closing = rec[rec[:, 2] < 0]
     opening = rec[rec[:, 2] > 0]
-    ax.plot(1000 * closing[:, 3], closing[:, 1], "o", ms=3, color="tab:blue", label="MuJoCo, vs commanded d (closing)")
-    ax.plot(1000 * opening[:, 3], opening[:, 1], "o", ms=3, mfc="none", color="tab:blue", label="MuJoCo, vs commanded d (opening)")
+    ax.plot(1000 * closing[:, 3], closing[:, 1], "o", ms=3, color="tab:blue",
+            label="MuJoCo, vs commanded d (closing)")
+    ax.plot(1000 * opening[:, 3], opening[:, 1], "o", ms=3, mfc="none", color="tab:blue",
+            label="MuJoCo, vs commanded d (opening)")
     ax.plot(1000 * rec[:, 0], rec[:, 1], ".", ms=2, color="tab:orange", label="MuJoCo, vs measured tip d")
     ax.axhline(cfg["task"]["p_desired"], color="g", ls="--", lw=1, label="p_d")
     ax.axhline(cfg["task"]["emergency_pressure"], color="r", ls=":", lw=1, label="emergency")
@@ -271,7 +277,8 @@ def stick_slip_png(path, seed=1, steps=160, rate=0.004, friction=(0.03, 0.06)):
     fk, fs = friction
     cases = (("ideal joints (no friction)", {}, "0.5"),
              (f"sliding friction {fk} N m only", {"mujoco": {"joint_friction": fk}}, "tab:blue"),
-             (f"stick-slip: sliding {fk}, breakaway {fs} N m", {"mujoco": {"joint_friction": fk, "joint_friction_static": fs}},
+             (f"stick-slip: sliding {fk}, breakaway {fs} N m",
+              {"mujoco": {"joint_friction": fk, "joint_friction_static": fs}},
               "tab:red"))
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.6), sharex=True)
     jumps = {}

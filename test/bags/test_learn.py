@@ -96,7 +96,8 @@ def test_learn_publishes_policy(rclpy_context, ros_env, tmp_path):
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
     ref = HERE.parents[1] / "test" / "data" / "reference_run"
-    proc = subprocess.Popen([str(HERE.parents[1] / ".venv/bin/dexrl"), "learn", "--bags", str(ref), "--config", str(cfg),
+    proc = subprocess.Popen([str(HERE.parents[1] / ".venv/bin/dexrl"), "learn", "--bags", str(ref),
+                             "--config", str(cfg),
                              "--checkpoint", str(tmp_path / "ck.npz"), "--publish", "--publish-wait", "20"],
                             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

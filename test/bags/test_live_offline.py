@@ -54,7 +54,8 @@ def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_pa
     learner = subprocess.Popen(
         [str(exe / "learner"), "--ros-args", "--params-file", str(ROOT / "config/learner.yaml"),
          "-p", f"learning_config:={cfg}", "-p", f"checkpoint:={tmp_path}/live.npz", "-p", "resume:=false",
-         "-p", f"policy_out:={tmp_path}/live_policy.json", "-p", f"progress_csv:={tmp_path}/progress.csv", "-p", "run_id:=same",
+         "-p", f"policy_out:={tmp_path}/live_policy.json", "-p", f"progress_csv:={tmp_path}/progress.csv",
+         "-p", "run_id:=same",
          "-p", "stop_when_converged:=false"],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     n_eps = 6
@@ -80,7 +81,7 @@ def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_pa
         assert spin_until(lambda: len(progress) >= 2, 60), "learner did not iterate twice"
         spin_until(lambda: False, 0.5)
     finally:
-        c_out, l_out = _stop(collector), _stop(learner)
+        _, l_out = _stop(collector), _stop(learner)
         executor.shutdown()
         node.destroy_node()
     assert [p.iteration for p in progress] == [1, 2], l_out

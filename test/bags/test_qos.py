@@ -7,7 +7,6 @@ lifespan / liveliness_lease_duration as {sec, nsec}. The checks read metadata.ya
 PyYAML and the .mcap with the mcap library, not with the project's reader.
 """
 
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -86,7 +85,8 @@ def test_profiles_convert_both_ways():
         assert q.durability.name == profile.durability.name
         assert (q.history.name, q.depth) == (profile.history.name, profile.depth)
         back = bagqos.replay_profile([q], fallback=QOS_STREAM)
-        assert (back.reliability, back.durability, back.depth) == (profile.reliability, profile.durability, profile.depth)
+        assert ((back.reliability, back.durability, back.depth)
+                == (profile.reliability, profile.durability, profile.depth))
     # as metadata.yaml writes it
     meta = {"history": "unknown", "depth": 0, "reliability": "best_effort", "durability": "transient_local",
             "deadline": {"sec": 9223372036, "nsec": 854775807}, "lifespan": {"sec": 0, "nsec": 0},
@@ -95,7 +95,8 @@ def test_profiles_convert_both_ways():
     q = bagqos.to_bag(meta)
     assert q.deadline.sec == 9223372036 and q.reliability.name == "BEST_EFFORT"
     p = bagqos.replay_profile([q], fallback=QOS_STREAM)
-    assert p.reliability.name == "BEST_EFFORT" and p.durability.name == "TRANSIENT_LOCAL" and p.depth == QOS_STREAM.depth
+    assert p.reliability.name == "BEST_EFFORT" and p.durability.name == "TRANSIENT_LOCAL"
+    assert p.depth == QOS_STREAM.depth
     # no recorded QoS, disagreeing offers, or unknown policies: the fallback (as ros2 bag play)
     assert bagqos.replay_profile([], QOS_LATCHED) is QOS_LATCHED
     assert bagqos.replay_profile([bagqos.to_bag(QOS_LATCHED), bagqos.to_bag(QOS_STREAM)], QOS_EVENTS) is QOS_EVENTS

@@ -117,13 +117,15 @@ def test_raw_rebuild_equals_the_executors_task_states(tmp_path):
                 m.terminal, m.truncated, m.reason = smp.terminal, smp.truncated, smp.reason
                 msgs.append(("/task_state", t + 2, synth.serialize_message(m)))
             if out.action is not None:
-                msgs.append(("/command", t + 3, synth.serialize_message(synth.command(eid, runner.step - 1, seq, t, out.action))))
+                cmd = synth.command(eid, runner.step - 1, seq, t, out.action)
+                msgs.append(("/command", t + 3, synth.serialize_message(cmd)))
             if out.episode_over:
                 ends[eid] = "terminal" if out.samples[-1].terminal else "truncated"
                 break
     assert ends == {0: "terminal", 1: "truncated"}
     recorded = transitions_from_bag(synth.write_plain_mcap(tmp_path / "graph.mcap", msgs))
-    raw = transitions_from_bag(synth.write_plain_mcap(tmp_path / "raw.mcap", [m for m in msgs if m[0] != "/task_state"]))
+    raw = transitions_from_bag(synth.write_plain_mcap(tmp_path / "raw.mcap",
+                                                      [m for m in msgs if m[0] != "/task_state"]))
     keep = np.ones(len(recorded), bool)
     keep[-1] = False  # the truncated episode's last transition (a' only in the task state)
     assert len(raw) == len(recorded) - 1 == 5 + 6

@@ -175,7 +175,8 @@ def test_task_state_of_another_definition(tmp_path, capsys):
 
     msgs = [("/task_state", 1000 + k, b"\x00\x01\x00\x00" + struct.pack("<II", 3, k)) for k in range(5)]
     path = synth.write_plain_mcap(tmp_path / "old.mcap", msgs, topics={},
-                                  extra_schemas={"/task_state": ("dexrl_msgs/msg/TaskState", "uint32 episode_id\nuint32 step\n")})
+                                  extra_schemas={"/task_state": ("dexrl_msgs/msg/TaskState",
+                                                                  "uint32 episode_id\nuint32 step\n")})
     t = transitions_from_bag(path)
     assert len(t) == 0 and t.dropped["malformed"] == 5
     assert any("without the TaskState fields" in w for w in t.warnings)

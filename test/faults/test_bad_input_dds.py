@@ -222,7 +222,8 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
         ]
         for m in bad:
             pub_p.publish(m)
-            probe.wait_for(lambda m=m: f"rejected policy '{m.policy_id}'" in ex.output(), 10, f"rejection of {m.policy_id}")
+            probe.wait_for(lambda m=m: f"rejected policy '{m.policy_id}'" in ex.output(), 10,
+                           f"rejection of {m.policy_id}")
         assert ex.alive() and ex.output().count("in force") == 1, ex.output()[-2000:]
         # episodes reach the learner as EpisodeSamples (no files): wrong sizes, NaN, a huge n, no message
         for m in (EpisodeSamples(hand="h", key="h/r/e1", n=5, state_dim=3, action_dim=2),

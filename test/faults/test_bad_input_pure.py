@@ -18,7 +18,8 @@ FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCh
 NAMES = ["index", "middle", "ring", "thumb"]
 
 # floats including NaN, +-inf, huge, negative
-nasty = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 4096.0, -1.0]))
+nasty = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                  st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 4096.0, -1.0]))
 good_pdc = st.floats(1000.0, 2280.0)
 
 
@@ -56,7 +57,8 @@ def test_judge_bad_array_trips_never_raises(field, value, now):
     v = j.on_frame(f, now)
     bad_shape = value.shape != expected_shape
     a = np.asarray(value)
-    out_of_range = field != "tips" and a.size and (np.nanmax(np.where(np.isfinite(a), a, 0)) > 4095 or np.nanmin(np.where(np.isfinite(a), a, 0)) < 0)
+    finite_part = np.where(np.isfinite(a), a, 0)
+    out_of_range = field != "tips" and a.size and (np.nanmax(finite_part) > 4095 or np.nanmin(finite_part) < 0)
     nonfinite = a.size and not np.all(np.isfinite(a))
     if bad_shape or nonfinite or out_of_range:
         assert j.stopped and not v.ok and v.text, (field, value)
@@ -79,7 +81,8 @@ def test_judge_wrong_finger_count(n):
     f.pac, f.electrodes = np.full((n, 22), 2048.0), np.full((n, 19), 3000.0)
     j = judge()
     v = j.on_frame(f, 0.0)
-    assert j.stopped and v.reason in (safety.reasons.MISSING_FINGER, safety.reasons.DUPLICATE_FINGER) and "finger" in v.text
+    assert j.stopped and "finger" in v.text
+    assert v.reason in (safety.reasons.MISSING_FINGER, safety.reasons.DUPLICATE_FINGER)
 
 
 @FAST
@@ -229,7 +232,6 @@ def test_monitor_conversion_of_malformed_fingertips(xyz):
 # ---------------------------------------------------------------------------------------------
 # the executor: sensor frames and policies
 # ---------------------------------------------------------------------------------------------
-from dexrl_msgs.msg import PolicyParams  # noqa: E402
 
 from dexrl_ros.execution import EpisodeRunner, observation  # noqa: E402
 from dexrl_ros.learning.features import RBFFeatures  # noqa: E402
@@ -319,8 +321,8 @@ def test_executor_rejects_wrong_dimensions(dims):
 
 
 @FAST
-@given(pdc=st.lists(st.integers(0, 65535), min_size=0, max_size=6), xyz=st.lists(st.tuples(nasty, nasty, nasty), min_size=0, max_size=6),
-       dx=nasty)
+@given(pdc=st.lists(st.integers(0, 65535), min_size=0, max_size=6),
+       xyz=st.lists(st.tuples(nasty, nasty, nasty), min_size=0, max_size=6), dx=nasty)
 def test_executor_frame_check(pdc, xyz, dx):
     """The executor turns any frame into a finite, in-range Observation or a ValueError (the
     node then ends the episode with a logged reason)."""

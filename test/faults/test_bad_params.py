@@ -20,8 +20,9 @@ BIN = Path(sys.executable).parent
 
 yaml_scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
                          st.text(max_size=12))
-yaml_values = st.recursive(yaml_scalars, lambda kids: st.one_of(st.lists(kids, max_size=4),
-                                                                st.dictionaries(st.text(max_size=10), kids, max_size=4)),
+yaml_values = st.recursive(yaml_scalars,
+                           lambda kids: st.one_of(st.lists(kids, max_size=4),
+                                                  st.dictionaries(st.text(max_size=10), kids, max_size=4)),
                            max_leaves=12)
 node_entry = st.fixed_dictionaries({}, optional={
     "executable": st.one_of(st.sampled_from(launcher.NODE_EXECUTABLES), yaml_scalars),
@@ -30,7 +31,8 @@ node_entry = st.fixed_dictionaries({}, optional={
 graph_doc = st.one_of(
     yaml_values,
     st.fixed_dictionaries({"graph": st.one_of(yaml_values, st.fixed_dictionaries({}, optional={
-        "namespace": yaml_values, "until": yaml_values, "nodes": st.one_of(yaml_values, st.lists(node_entry, max_size=4)),
+        "namespace": yaml_values, "until": yaml_values,
+        "nodes": st.one_of(yaml_values, st.lists(node_entry, max_size=4)),
         "extra": yaml_values}))}),
 )
 

@@ -153,7 +153,8 @@ def test_limits_floors():
         SafetyLimits(pdc_emergency=2400.0, pdc_ceiling=2350.0)
     floor = SafetyLimits()
     assert not SafetyLimits().loosened(floor)
-    assert not SafetyLimits(pdc_emergency=2200.0, workspace_lower=(0.04, -0.03, -0.06)).loosened(floor), "tighter is fine"
+    tighter = SafetyLimits(pdc_emergency=2200.0, workspace_lower=(0.04, -0.03, -0.06))
+    assert not tighter.loosened(floor), "tighter is fine"
     for kw in ({"pdc_emergency": 2300.0}, {"pressure_fingers": ("index",)}, {"workspace_upper": (0.5, 0.09, 0.13)},
                {"stale_timeout": 5.0}, {"action_upper": (0.2, 0.1)}):
         assert SafetyLimits(**kw).loosened(floor), kw

@@ -157,7 +157,6 @@ def test_a_third_hand_host_joins_mid_run_and_is_used(lab, ros_env, tmp_path):
     _start(run)
     try:
         run.wait(lambda: run.iterations() >= 1, 200, "an iteration with two hands")
-        it_join = run.iterations()
         run.start_hand(3)
         run.wait(lambda: sum(1 for u in run.used() if u[2] == "hand3" and u[4] > 0) >= 3, 120,
                  "three episodes of hand3 drawn from the current policy at the learner")

@@ -2,7 +2,6 @@
 checkpoint after a crash; the executor keeps the last good policy while the learner is gone."""
 
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -24,7 +23,8 @@ def graph(procs, env, tmp, learner_params, backend="kinematic", wait_for_policie
                              {"output_dir": str(bags), "run_name": "run"}))
     learner = NodeProcess("learner", env, tmp, "learner.yaml", dict(learner_params))
     procs.append(learner)
-    procs.append(NodeProcess("policy_executor", env, tmp, "policy_executor.yaml", {"seed": 2, "reset_seed": 5, "samples_per_policy": spi}))
+    procs.append(NodeProcess("policy_executor", env, tmp, "policy_executor.yaml",
+                             {"seed": 2, "reset_seed": 5, "samples_per_policy": spi}))
     return learner
 
 
@@ -45,14 +45,15 @@ def test_three_iterations_raise_average_reward(procs, probe, ros_env, tmp_path):
         if not m.truncated:
             rewards[m.policy_id.rsplit("/", 1)[-1]].append(m.reward)
     r0, r3 = np.mean(rewards["it0"]), np.mean(rewards["it3"])
-    print(f"average reward per sample: random it0 {r0:.3f} ({len(rewards['it0'])}), it3 {r3:.3f} ({len(rewards['it3'])})")
+    print(f"average reward per sample: random it0 {r0:.3f} ({len(rewards['it0'])}), "
+          f"it3 {r3:.3f} ({len(rewards['it3'])})")
     assert r3 > r0 + 0.1, (r0, r3)
     assert (tmp_path / "policy.json").is_file() and (tmp_path / "progress.csv").read_text().count("\n") == 4
 
 
 def test_learner_resumes_from_checkpoint_and_executor_keeps_policy(procs, probe, ros_env, tmp_path):
     progress = probe.subscribe(LearnerProgress, common.TOPIC_PROGRESS, common.QOS_EVENTS)
-    policies = probe.subscribe(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
+    probe.subscribe(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
     states = probe.subscribe(TaskState, common.TOPIC_TASK_STATE, common.QOS_STREAM)
     params = {"samples_per_iteration": 300, "max_iterations": 50, "checkpoint": str(tmp_path / "ck.npz"),
               "progress_csv": str(tmp_path / "progress.csv"), "policy_out": ""}

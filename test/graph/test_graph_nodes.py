@@ -27,12 +27,14 @@ from graph_util import NodeProcess  # noqa: E402
 
 KIN = {"backend": "kinematic"}
 #: the status as a log: transient_local like the monitor's, but deep, so no verdict is overwritten
-STATUS_LOG_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATUS_LOG_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def set_param(probe, node, name, value):
     v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
-    res = probe.call(SetParameters, f"/{node}/set_parameters", SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+    res = probe.call(SetParameters, f"/{node}/set_parameters",
+                     SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
     assert res.results[0].successful, res.results[0].reason
 
 
@@ -239,7 +241,8 @@ def test_namespaces_keep_two_hands_apart(procs, probe, ros_env, tmp_path):
     bare = probe.subscribe(BioTacArray, "/tactile", common.QOS_STREAM)
     for ns, width in (("/hand1", 0.025), ("/hand2", 0.035)):
         start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml",
-              dict(KIN, timing_mode="realtime", require_monitor=False, object_width=width), ros_args=["-r", f"__ns:={ns}"])
+              dict(KIN, timing_mode="realtime", require_monitor=False, object_width=width),
+              ros_args=["-r", f"__ns:={ns}"])
     for ns in ("/hand1", "/hand2"):
         probe.subscribe(FingertipState, f"{ns}/fingertips", common.QOS_STREAM)
     probe.wait_for(lambda: len(one) > 10 and len(two) > 10, 20, "both hands")

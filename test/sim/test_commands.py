@@ -11,7 +11,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 def _run(args, tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    return subprocess.run([sys.executable, "-m", "dexrl_ros.cli", "sim", *args], env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "dexrl_ros.cli", "sim", *args], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
 
 
 def _is_png(path):

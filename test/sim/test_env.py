@@ -10,7 +10,6 @@ import gymnasium
 import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import dexrl_ros  # noqa: F401  (registers the env id)
 from dexrl_ros.sim import env as env_module

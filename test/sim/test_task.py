@@ -23,7 +23,8 @@ def test_state_normalisation_and_p_tilde(cfg):
     assert np.all((s >= 0) & (s <= 1))
     assert task.p_tilde(0.0, p_d) == pytest.approx(-math.tanh(math.pi))
     # tanh concentrates resolution around p_d
-    assert task.p_tilde(1.1 * p_d, p_d) - task.p_tilde(p_d, p_d) > task.p_tilde(2.1 * p_d, p_d) - task.p_tilde(2.0 * p_d, p_d)
+    assert (task.p_tilde(1.1 * p_d, p_d) - task.p_tilde(p_d, p_d)
+            > task.p_tilde(2.1 * p_d, p_d) - task.p_tilde(2.0 * p_d, p_d))
 
 
 def test_reward_eq_4_2(cfg):
