@@ -16,8 +16,10 @@ one mapping per publisher offer::
 
 and ``ros2 bag play`` offers the recorded reliability and durability again (so ``policy`` and
 ``safety/status`` are replayed transient_local). rosbags' :class:`~rosbags.interfaces.Qos` writes
-exactly these fields (``dump_qos_v9``); this module converts between it and rclpy's
-``QoSProfile`` without importing rclpy unless asked to build one.
+exactly these fields (``dump_qos_v9``); this module converts an rclpy ``QoSProfile`` (duck-typed)
+or a metadata.yaml mapping into it, and never imports rclpy: the way back, the QoSProfile that
+bag_replay publishes a recorded topic with, is :mod:`dexrl_ros.bags.replay_qos`, the one module of
+``bags/`` that imports rclpy (a nodes' helper; test/test_imports.py).
 """
 
 from __future__ import annotations
@@ -86,31 +88,3 @@ def offered(profiles) -> list:
     if isinstance(profiles, (list, tuple)):
         return [to_bag(p) for p in profiles]
     return [to_bag(profiles)]
-
-
-def replay_profile(recorded, fallback):
-    """The rclpy QoSProfile to publish a recorded topic with, as ``ros2 bag play`` chooses it:
-    the recorded reliability and durability when all recorded offers agree on them (history
-    KEEP_LAST with the largest recorded depth, at least 1); ``fallback`` when the bag recorded
-    no QoS for the topic (older bags, other recorders) or the offers disagree, or a value is
-    unknown / system default."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    recorded = list(recorded or ())
-    if not recorded:
-        return fallback
-    rel = {q.reliability for q in recorded}
-    dur = {q.durability for q in recorded}
-    if len(rel) != 1 or len(dur) != 1:
-        return fallback
-    (r,), (d,) = rel, dur
-    if r not in (QosReliability.RELIABLE, QosReliability.BEST_EFFORT) or \
-            d not in (QosDurability.VOLATILE, QosDurability.TRANSIENT_LOCAL):
-        return fallback
-    depth = max(int(q.depth) for q in recorded)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=max(1, depth if depth > 0 else int(fallback.depth)),
-        reliability=ReliabilityPolicy[r.name],
-        durability=DurabilityPolicy[d.name],
-    )

@@ -76,7 +76,7 @@ class Replay(Node):
             raise ParameterError(f"parameter 'bag': {exc}") from None
         for w in self.report.warnings:
             self.get_logger().warning(w)
-        from dexrl_ros.bags.qos import replay_profile
+        from dexrl_ros.bags.replay_qos import replay_profile
 
         topics, recorded_qos = {}, {}
         for b in bags:

@@ -16,6 +16,7 @@ import yaml
 from mcap.reader import make_reader
 
 from dexrl_ros.bags import qos as bagqos
+from dexrl_ros.bags.replay_qos import replay_profile
 from dexrl_ros.bags.writer import write_bag
 from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM
 
@@ -84,7 +85,7 @@ def test_profiles_convert_both_ways():
         assert q.reliability.name == profile.reliability.name
         assert q.durability.name == profile.durability.name
         assert (q.history.name, q.depth) == (profile.history.name, profile.depth)
-        back = bagqos.replay_profile([q], fallback=QOS_STREAM)
+        back = replay_profile([q], fallback=QOS_STREAM)
         assert ((back.reliability, back.durability, back.depth)
                 == (profile.reliability, profile.durability, profile.depth))
     # as metadata.yaml writes it
@@ -94,13 +95,13 @@ def test_profiles_convert_both_ways():
             "avoid_ros_namespace_conventions": False}
     q = bagqos.to_bag(meta)
     assert q.deadline.sec == 9223372036 and q.reliability.name == "BEST_EFFORT"
-    p = bagqos.replay_profile([q], fallback=QOS_STREAM)
+    p = replay_profile([q], fallback=QOS_STREAM)
     assert p.reliability.name == "BEST_EFFORT" and p.durability.name == "TRANSIENT_LOCAL"
     assert p.depth == QOS_STREAM.depth
     # no recorded QoS, disagreeing offers, or unknown policies: the fallback (as ros2 bag play)
-    assert bagqos.replay_profile([], QOS_LATCHED) is QOS_LATCHED
-    assert bagqos.replay_profile([bagqos.to_bag(QOS_LATCHED), bagqos.to_bag(QOS_STREAM)], QOS_EVENTS) is QOS_EVENTS
-    assert bagqos.replay_profile([bagqos.to_bag(dict(meta, reliability="unknown"))], QOS_EVENTS) is QOS_EVENTS
+    assert replay_profile([], QOS_LATCHED) is QOS_LATCHED
+    assert replay_profile([bagqos.to_bag(QOS_LATCHED), bagqos.to_bag(QOS_STREAM)], QOS_EVENTS) is QOS_EVENTS
+    assert replay_profile([bagqos.to_bag(dict(meta, reliability="unknown"))], QOS_EVENTS) is QOS_EVENTS
     with pytest.raises(ValueError, match="durability"):
         bagqos.to_bag(dict(meta, durability="sticky"))
 
