@@ -15,7 +15,7 @@ PYTEST_ARGS ?=
 # Tests using DDS pick their own ROS_DOMAIN_IDs; no test may see another machine's nodes.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: setup test demo bench faults faults-short clean distclean
+.PHONY: setup test demo bench faults faults-short figures clean distclean
 
 setup: $(VENV)/.stamp-layout
 
@@ -81,6 +81,10 @@ faults: setup
 
 faults-short: setup
 	$(VPY) -m pytest -q -m campaign test/faults/test_campaign_short.py
+
+# figures drawn from the code (docs/img/architecture.png: the data path with the nodes' topic names)
+figures: setup
+	$(VPY) tools/architecture_figure.py docs/img/architecture.png
 
 clean:
 	rm -rf build
