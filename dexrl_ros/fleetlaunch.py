@@ -28,58 +28,50 @@ import dataclasses
 import re
 from pathlib import Path
 
-from dexrl_ros import fleet
+from dexrl_ros import fleet, graphfile, resources
+from dexrl_ros.graphfile import GraphError
 
 _KEYS = {"graph", "hands", "learner", "hand_namespace", "per_hand"}
 MAX_HANDS = 64
 
 
-def _launcher():
-    from dexrl_ros import launcher
-
-    return launcher
-
-
 def load_fleet(path, data, hands=None):
-    """Graph (see dexrl_ros.launcher) of the fleet file ``path`` (``data``: its parsed YAML)."""
-    L = _launcher()
+    """Graph (see dexrl_ros.graphfile) of the fleet file ``path`` (``data``: its parsed YAML)."""
     path = Path(path)
     f = data.get("fleet")
     if not isinstance(f, dict):
-        raise L.GraphError(f"{path}: expected a top-level 'fleet:' mapping")
+        raise GraphError(f"{path}: expected a top-level 'fleet:' mapping")
     unknown = set(f) - _KEYS
     if unknown:
-        raise L.GraphError(f"{path}: unknown key(s) under fleet: {', '.join(sorted(unknown))}")
+        raise GraphError(f"{path}: unknown key(s) under fleet: {', '.join(sorted(unknown))}")
     gfile = f.get("graph", "config/graph.yaml")
     if not isinstance(gfile, str):
-        raise L.GraphError(f"{path}: fleet.graph must be a path, got {gfile!r}")
-    graph = L.load_graph(_find(gfile, path, L))
+        raise GraphError(f"{path}: fleet.graph must be a path, got {gfile!r}")
+    graph = graphfile.load(_find(gfile, path))
     n = f.get("hands", 1) if hands is None else hands
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_HANDS:
-        raise L.GraphError(f"{path}: the number of hands must be an integer in 1..{MAX_HANDS}, got {n!r}")
+        raise GraphError(f"{path}: the number of hands must be an integer in 1..{MAX_HANDS}, got {n!r}")
     learner = f.get("learner", "learner")
     if learner not in [s.name for s in graph.nodes]:
-        raise L.GraphError(f"{path}: fleet.learner names {learner!r}, which is not a node of {gfile}")
+        raise GraphError(f"{path}: fleet.learner names {learner!r}, which is not a node of {gfile}")
     ns_tpl = f.get("hand_namespace", "/hand{i}")
     if not isinstance(ns_tpl, str) or "{i}" not in ns_tpl or not ns_tpl.startswith("/"):
-        raise L.GraphError(f"{path}: fleet.hand_namespace must start with '/' and contain {{i}}, got {ns_tpl!r}")
+        raise GraphError(f"{path}: fleet.hand_namespace must start with '/' and contain {{i}}, got {ns_tpl!r}")
     per_hand = f.get("per_hand") or {}
     names = {s.name for s in graph.nodes}
     if not isinstance(per_hand, dict) or not all(isinstance(v, dict) for v in per_hand.values()):
-        raise L.GraphError(f"{path}: fleet.per_hand must map node names to {{parameter: value}} mappings")
+        raise GraphError(f"{path}: fleet.per_hand must map node names to {{parameter: value}} mappings")
     bad = set(per_hand) - names
     if bad:
-        raise L.GraphError(f"{path}: fleet.per_hand names node(s) not in {gfile}: {', '.join(sorted(bad))}")
+        raise GraphError(f"{path}: fleet.per_hand names node(s) not in {gfile}: {', '.join(sorted(bad))}")
     return expand(graph, n, learner, ns_tpl, per_hand)
 
 
-def _find(gfile, fleet_file, L):
-    from dexrl_ros import resources  # the package's one lookup of shipped files
-
-    try:
+def _find(gfile, fleet_file):
+    try:  # the package's one lookup of shipped files
         return resources.find_file(gfile, search=(fleet_file.parent, fleet_file.parent.parent, Path.cwd()))
     except FileNotFoundError as exc:
-        raise L.GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found ({exc})") from None
+        raise GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found ({exc})") from None
 
 
 _TEMPLATE = re.compile(r"\{([^{}]*)\}")
@@ -116,7 +108,7 @@ def _fmt(v, i, n=1):
         try:
             return str(_eval(m.group(1), {"i": i, "n": n}))
         except (SyntaxError, ValueError) as exc:
-            raise _launcher().GraphError(f"fleet.per_hand value {v!r}: {{{m.group(1)}}}: {exc}") from None
+            raise GraphError(f"fleet.per_hand value {v!r}: {{{m.group(1)}}}: {exc}") from None
 
     return _TEMPLATE.sub(sub, str(v))
 
@@ -130,7 +122,7 @@ def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
     per_hand = per_hand or {}
     remaps = [x for k, v in {**fleet.FLEET_REMAPS, **fleet.HAND_REMAPS}.items() for x in ("-r", f"{k}:={v}")]
     if graph.namespace:
-        raise _launcher().GraphError("a fleet's graph must not set graph.namespace (each hand gets its own)")
+        raise GraphError("a fleet's graph must not set graph.namespace (each hand gets its own)")
     nodes = []
     for spec in graph.nodes:
         if spec.name == learner:
@@ -159,12 +151,11 @@ def parts(graph):
 def select(graph, only: str):
     """Keep the parts named in ``only`` (comma-separated: 'learner', 'hand2', ...). Without the
     learner the graph has no ``until``: it runs until interrupted."""
-    L = _launcher()
     want = [x.strip() for x in only.split(",") if x.strip()]
     have = parts(graph)
     bad = [w for w in want if w not in have]
     if bad or not want:
-        raise L.GraphError(f"--only {only!r}: no part(s) {', '.join(bad) or '(none given)'}; the fleet has "
+        raise GraphError(f"--only {only!r}: no part(s) {', '.join(bad) or '(none given)'}; the fleet has "
                            f"{', '.join(have)}")
     keep = {name for w in want for name in have[w]}
     nodes = [s for s in graph.nodes if s.name in keep]

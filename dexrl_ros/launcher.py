@@ -9,23 +9,8 @@ SIGTERM, then SIGKILL) on Ctrl-C, when the node named by ``until`` exits with co
 learner, once converged), or when any node dies unexpectedly -- then it exits non-zero, naming
 the node and its exit code.
 
-Graph file format (see config/graph.yaml)::
+The graph file format is in :mod:`dexrl_ros.graphfile` (see config/graph.yaml).
 
-    graph:
-      namespace: ""                   # optional, e.g. /hand1
-      until: learner                  # optional: the graph ends when this node exits with 0
-      sigterm_timeout: 10.0           # optional: s between SIGINT and SIGTERM at shutdown
-      nodes:
-        - executable: hand_driver     # console script of dexrl_ros
-          name: hand_driver           # optional, default = executable (the prefix of its output)
-          params_file: config/hand_driver.yaml
-          ros_args: ["-p", "backend:=mujoco"]     # optional extra ROS arguments
-          may_exit: false             # optional: exiting with 0 is not a failure
-
-A relative parameter file is looked up in the graph file's folder, in its parent, in the current
-directory and then in the package's share directory (:func:`dexrl_ros.resources.find_file`), so
-``config/hand_driver.yaml`` is the shipped file wherever the graph file is read from. A
-malformed graph file is rejected with a message naming the problem.
 """
 
 from __future__ import annotations
@@ -36,56 +21,12 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
-from dexrl_ros import resources
-
-NODE_EXECUTABLES = tuple(resources.NODE_EXECUTABLES)
-#: launch's default grace between SIGINT and SIGTERM; graph.yaml's sigterm_timeout overrides it
-DEFAULT_SIGTERM_TIMEOUT = 5.0
-
-
-class GraphError(ValueError):
-    """The graph file is malformed."""
-
-
-@dataclass
-class NodeSpec:
-    executable: str
-    name: str
-    params_file: Path | None
-    ros_args: list = field(default_factory=list)
-    may_exit: bool = False
-
-    def command(self, namespace="", overrides=()):
-        try:
-            exe = str(resources.executable(self.executable))  # as ros2 run finds it
-        except FileNotFoundError:
-            exe = self.executable  # Popen then fails with a message naming it
-        cmd = [exe, "--ros-args"]
-        if self.params_file is not None:
-            cmd += ["--params-file", str(self.params_file)]
-        if namespace:
-            cmd += ["-r", f"__ns:={namespace}"]
-        return cmd + list(self.ros_args) + list(overrides)
-
-
-@dataclass
-class Graph:
-    nodes: list
-    namespace: str = ""
-    until: str | None = None
-    sigterm_timeout: float = DEFAULT_SIGTERM_TIMEOUT
-
-    def spec(self, name):
-        for n in self.nodes:
-            if n.name == name:
-                return n
-        raise KeyError(name)
-
+from dexrl_ros import fleetlaunch, graphfile
+from dexrl_ros.graphfile import (DEFAULT_SIGTERM_TIMEOUT, NODE_EXECUTABLES, Graph, GraphError,  # noqa: F401
+                                 NodeSpec)  # the graph model, used here and re-exported
 
 @dataclass(frozen=True)
 class ExitDecision:
@@ -118,66 +59,16 @@ def exit_decision(graph: Graph, name: str, returncode, shutting_down: bool = Fal
     return ExitDecision(True, 1, f"node {name} died unexpectedly ({how}); shutting the graph down")
 
 
-def _resolve(path: str, graph_file: Path) -> Path:
-    try:
-        return resources.find_file(path, search=(graph_file.parent, graph_file.parent.parent, Path.cwd()))
-    except FileNotFoundError as exc:
-        raise GraphError(f"{graph_file}: params_file {exc}") from None
-
-
 def load_graph(path, hands=None) -> Graph:
+    """The Graph of a graph file, or of a fleet file (``fleet:``, :mod:`dexrl_ros.fleetlaunch`)
+    with ``hands`` overriding its number of hands."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise GraphError(f"cannot read graph file {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise GraphError(f"{path}: not valid YAML: {exc}") from None
+    data = graphfile.read(path)
     if isinstance(data, dict) and "fleet" in data:  # N hands + one learner (dexrl_ros.fleetlaunch)
-        from dexrl_ros import fleetlaunch
-
         return fleetlaunch.load_fleet(path, data, hands)
     if hands is not None:
         raise GraphError(f"{path}: --hands needs a fleet file (e.g. config/fleet.yaml), not a graph file")
-    if not isinstance(data, dict) or not isinstance(data.get("graph"), dict):
-        raise GraphError(f"{path}: expected a top-level 'graph:' mapping")
-    g = data["graph"]
-    unknown = set(g) - {"namespace", "until", "nodes", "sigterm_timeout"}
-    if unknown:
-        raise GraphError(f"{path}: unknown key(s) under graph: {', '.join(sorted(unknown))}")
-    nodes_in = g.get("nodes")
-    if not isinstance(nodes_in, list) or not nodes_in:
-        raise GraphError(f"{path}: graph.nodes must be a non-empty list")
-    nodes = []
-    for i, n in enumerate(nodes_in):
-        where = f"{path}: graph.nodes[{i}]"
-        if not isinstance(n, dict):
-            raise GraphError(f"{where}: expected a mapping")
-        unknown = set(n) - {"executable", "name", "params_file", "ros_args", "may_exit"}
-        if unknown:
-            raise GraphError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
-        exe = n.get("executable")
-        if exe not in NODE_EXECUTABLES:
-            raise GraphError(f"{where}: executable {exe!r} is not one of {', '.join(NODE_EXECUTABLES)}")
-        ros_args = n.get("ros_args", [])
-        if not isinstance(ros_args, list) or not all(isinstance(a, str) for a in ros_args):
-            raise GraphError(f"{where}: ros_args must be a list of strings")
-        pf = n.get("params_file")
-        nodes.append(NodeSpec(exe, str(n.get("name", exe)), _resolve(pf, path) if pf else None, ros_args,
-                              bool(n.get("may_exit", False))))
-    names = [n.name for n in nodes]
-    if len(set(names)) != len(names):
-        raise GraphError(f"{path}: node names must be unique, got {names}")
-    until = g.get("until")
-    if until is not None and until not in names:
-        raise GraphError(f"{path}: graph.until names {until!r}, which is not a node of the graph")
-    ns = g.get("namespace", "") or ""
-    if not isinstance(ns, str) or (ns and not ns.startswith("/")):
-        raise GraphError(f"{path}: graph.namespace must start with '/', got {ns!r}")
-    sigterm = g.get("sigterm_timeout", DEFAULT_SIGTERM_TIMEOUT)
-    if isinstance(sigterm, bool) or not isinstance(sigterm, (int, float)) or not 0.0 < sigterm <= 600.0:
-        raise GraphError(f"{path}: graph.sigterm_timeout must be a number of seconds in (0, 600], got {sigterm!r}")
-    return Graph(nodes, ns, until, float(sigterm))
+    return graphfile.parse(path, data)
 
 
 class Launcher:
@@ -282,8 +173,6 @@ def _cmd_launch(args):
     try:
         graph = load_graph(args.graph, args.hands)
         if args.only:
-            from dexrl_ros import fleetlaunch
-
             graph = fleetlaunch.select(graph, args.only)
         overrides = parse_overrides(args.set)
         names = {n.name for n in graph.nodes} | {n.name.split("/", 1)[-1] for n in graph.nodes}
@@ -291,8 +180,6 @@ def _cmd_launch(args):
         if unknown:
             raise GraphError(f"--set names node(s) not in the graph: {', '.join(sorted(unknown))}")
         if any("/" in n.name for n in graph.nodes):  # a fleet: --set policy_executor:... sets every hand's
-            from dexrl_ros import fleetlaunch
-
             overrides = fleetlaunch.overrides_for(graph, overrides)
     except GraphError as exc:
         print(f"dexrl launch: {exc}", file=sys.stderr)

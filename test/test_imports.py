@@ -31,7 +31,8 @@ RULES = {
     "bags_ros": (["bags/replay_qos.py"], True, set()),
     "pipelines": (["training.py", "evaluate.py", "robustness.py", "robustness_plots.py", "plots.py"], False,
                   {"base", "sim", "core", "learning", "bags"}),
-    "entry": (["cli.py", "demo.py", "launcher.py", "fleetlaunch.py"], False, {"base", "sim", "pipelines"}),
+    "entry": (["cli.py", "demo.py", "launcher.py", "fleetlaunch.py", "graphfile.py"], False,
+              {"base", "sim", "pipelines"}),
     "nodes": (["nodes/"], True, {"base", "sim", "core", "learning", "bags", "bags_ros", "pipelines"}),
     "offline": (["offline/"], True, {"base", "bags", "pipelines", "nodes"}),
     "faults": (["faults/"], True, {"base", "bags", "nodes"}),
@@ -48,9 +49,6 @@ ONLY_IN = {"ament_index_python": {"dexrl_ros.resources"}}
 #: import cycles that are known and not yet broken (docs/architecture.md says how to break them).
 #: A new cycle fails test_no_import_cycles, and so does an entry here that is no longer a cycle.
 KNOWN_CYCLES = [
-    # launcher.load_graph hands a fleet file to fleetlaunch.load_fleet, which loads the hands'
-    # graph with launcher.load_graph and raises launcher.GraphError (lazy imports both ways)
-    ["dexrl_ros.fleetlaunch", "dexrl_ros.launcher"],
     # the factory make_backend in sim/backend.py imports the two backends lazily (mujoco only when
     # asked for), and they import their base class HandBackend from sim/backend.py
     ["dexrl_ros.sim.backend", "dexrl_ros.sim.kinematic", "dexrl_ros.sim.mujoco_backend"],
