@@ -246,7 +246,7 @@ def test_no_import_cycles():
 def test_the_graph_reader_sees_imports():
     """The checks above would pass vacuously on a reader that finds nothing: known edges exist."""
     assert "dexrl_ros.bags.episodes" in GRAPH["dexrl_ros.bags.rawtopics"]
-    assert "dexrl_ros.execution" in GRAPH["dexrl_ros.bags.rawtopics"]  # a lazy import, inside replay()
+    assert "dexrl_ros.execution" in GRAPH["dexrl_ros.bags.rawtopics"]  # a lazy import, in _replay_episode()
     assert {"dexrl_ros.bags.episodes", "dexrl_ros.bags.rawtopics"} <= GRAPH["dexrl_ros.bags.transitions"]
     assert "dexrl_ros.bags.replay_qos" in GRAPH["dexrl_ros.nodes.bag_replay"]
     assert "rclpy" in EXTERNAL["dexrl_ros.bags.replay_qos"] and is_ros("dexrl_msgs") and not is_ros("rosbags")

@@ -111,11 +111,8 @@ def decode(bag, report, tactile_topic="tactile", fingertips_topic="fingertips", 
 def replay(raw: RawTopics, cfg, report, dx_desired=None) -> Transitions:
     """Transitions of the episodes in ``raw``: per episode (commands grouped by episode_id, in
     step order) the executor's runner sees the frames of the commands, then the frame after the
-    last command."""
-    from dexrl_ros.execution import EpisodeRunner
-
+    last command (:func:`_replay_episode`)."""
     frames = _Frames(raw.tactile, raw.tips, raw.commands, cfg, report, raw.path)
-    stop_times = [t for t, _, _ in raw.stops]
     episodes = collections.OrderedDict()
     for c in raw.commands:
         episodes.setdefault(int(c.episode_id), []).append(c)
@@ -123,44 +120,7 @@ def replay(raw: RawTopics, cfg, report, dx_desired=None) -> Transitions:
     parts = []
     for n, (eid, cs) in enumerate(episodes.items()):
         cs.sort(key=lambda c: int(c.step))
-        runner = EpisodeRunner(cfg, episode_steps=len(cs), explore=False, dx_desired=dx_desired)
-        policy = _RecordedActions()
-        runner.set_policy(policy)
-        runner.start_episode(eid)
-        samples = []
-        keys = [frames.key_of(c) for c in cs]
-        keys.append(frames.next_key(keys[-1]) if keys[-1] is not None else None)
-        for key, c in zip(keys, cs + [None]):
-            frame = frames.get(key)
-            if frame is None:
-                bad["missing_frame"] += 1
-                samples.extend(runner.abort("frame missing"))
-                break
-            t_bag, tac, tips = frame
-            stopped, stop_text = False, ""
-            j = bisect.bisect_right(stop_times, t_bag) - 1
-            if j >= 0:
-                _, stopped, stop_text = raw.stops[j]
-            if c is None:
-                policy.action = np.full(2, np.nan)  # a' of a truncation state: not recorded
-            elif int(c.mode) == MODE_RELATIVE:
-                policy.action = np.asarray(c.delta, float)
-            else:
-                policy.action = np.full(2, np.nan)  # absolute targets are not task actions
-                bad["absolute_command"] += 1
-            out = runner.on_messages(tac, tips, stopped, stop_text)
-            if out.error:
-                bad["bad_frame"] += 1
-                report.warn(raw.path, f"episode {eid}: {out.error}: the episode ends there (as in the executor)")
-            samples.extend(out.samples)
-            if out.episode_over:
-                break
-        if samples and samples[-1].truncated and not np.all(np.isfinite(samples[-1].action)):
-            # the truncation state without its a': the transition into it cannot be formed
-            bad["no_next_action"] += 1
-            samples = samples[:-1]
-            if samples:
-                _mark_end(samples[-1])
+        samples = _replay_episode(eid, cs, frames, raw, cfg, dx_desired, bad, report)
         last = n == len(episodes) - 1
         if raw.salvaged and last and not (samples and samples[-1].terminal):
             bad["incomplete_episode"] += max(0, len(samples) - 1)
@@ -179,6 +139,54 @@ def replay(raw: RawTopics, cfg, report, dx_desired=None) -> Transitions:
     if not episodes:
         raise BagError("no task_state topic and no commands to rebuild episodes from; skipped")
     return Transitions.concat(parts)
+
+
+def _replay_episode(eid, cs, frames, raw, cfg, dx_desired, bad, report):
+    """The rebuilt task states of episode ``eid`` (its commands ``cs``, in step order): the
+    executor's EpisodeRunner driven with the recorded commands over the recorded frames and
+    safety stops. Counts what it drops in ``bad``."""
+    from dexrl_ros.execution import EpisodeRunner
+
+    stop_times = [t for t, _, _ in raw.stops]
+    runner = EpisodeRunner(cfg, episode_steps=len(cs), explore=False, dx_desired=dx_desired)
+    policy = _RecordedActions()
+    runner.set_policy(policy)
+    runner.start_episode(eid)
+    samples = []
+    keys = [frames.key_of(c) for c in cs]
+    keys.append(frames.next_key(keys[-1]) if keys[-1] is not None else None)
+    for key, c in zip(keys, cs + [None]):
+        frame = frames.get(key)
+        if frame is None:
+            bad["missing_frame"] += 1
+            samples.extend(runner.abort("frame missing"))
+            break
+        t_bag, tac, tips = frame
+        stopped, stop_text = False, ""
+        j = bisect.bisect_right(stop_times, t_bag) - 1
+        if j >= 0:
+            _, stopped, stop_text = raw.stops[j]
+        if c is None:
+            policy.action = np.full(2, np.nan)  # a' of a truncation state: not recorded
+        elif int(c.mode) == MODE_RELATIVE:
+            policy.action = np.asarray(c.delta, float)
+        else:
+            policy.action = np.full(2, np.nan)  # absolute targets are not task actions
+            bad["absolute_command"] += 1
+        out = runner.on_messages(tac, tips, stopped, stop_text)
+        if out.error:
+            bad["bad_frame"] += 1
+            report.warn(raw.path, f"episode {eid}: {out.error}: the episode ends there (as in the executor)")
+        samples.extend(out.samples)
+        if out.episode_over:
+            break
+    if samples and samples[-1].truncated and not np.all(np.isfinite(samples[-1].action)):
+        # the truncation state without its a': the transition into it cannot be formed
+        bad["no_next_action"] += 1
+        samples = samples[:-1]
+        if samples:
+            _mark_end(samples[-1])
+    return samples
 
 
 def transitions_from_raw_topics(bag, report, tactile_topic="tactile", fingertips_topic="fingertips",
