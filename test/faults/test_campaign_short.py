@@ -8,6 +8,7 @@ import io
 import pytest
 
 from dexrl_ros.faults.campaign import NODES, Campaign, Settings
+from dexrl_ros.faults.promises import EpisodeIds, Episodes, MonitorRestart, MonitorTimeout, OverPressure, PolicyKept
 
 
 @pytest.mark.campaign
@@ -24,10 +25,9 @@ def test_short_crash_campaign(tmp_path):
     assert code == 0, "\n".join(text.splitlines()[-40:])
     assert "faults PASS" in last
     assert all(c.tally.kills[n] == 1 for n in NODES)
-    t = c.tally
     # the checks ran on something: the first cycle always injects an over-pressure pulse, and each
     # kind of kill was checked once
-    assert t.injections >= 1 and t.overpressure_frames >= 1
-    assert t.monitor_restarts_checked == 1 and len(t.monitor_stop_ms) == 1
-    assert t.policy_kept == 1
-    assert t.episodes_finished > 0 and t.ids_reused == 0
+    assert c.ev.injections >= 1 and c.promise(OverPressure).frames >= 1
+    assert c.promise(MonitorRestart).checked == 1 and len(c.promise(MonitorTimeout).stop_ms) == 1
+    assert c.promise(PolicyKept).kept == 1
+    assert c.promise(Episodes).finished > 0 and c.promise(EpisodeIds).reused == 0

@@ -274,7 +274,8 @@ def _learner_dead(ev, running, published=("run/it2", "run/it3"), ckpt=None):
     ev.obs.policies += [PolicySeen(90.0, pid, int(pid.rsplit("it", 1)[1])) for pid in published]
     if running is not None:
         step = iter(range(10**6))
-        ev.obs.on_spin = lambda o: o.states.append(StateSeen(o.t, 7, next(step), running, False))
+        policy = running if callable(running) else (lambda t: running)
+        ev.obs.on_spin = lambda o: o.states.append(StateSeen(o.t, 7, next(step), policy(o.t), False))
     p = P.PolicyKept(ev)
     k = Kill(0, "learner", FakeProc(), t_kill=ev.obs.t)
     k.dead_until = k.t_kill + p.min_down()
@@ -295,6 +296,13 @@ def test_policy_kept_counts_the_checkpointed_iteration_as_published(ev):
 def test_policy_broken_by_an_unpublished_policy(ev):
     p, text = _learner_dead(ev, "run/it9")
     assert p.broken == 1 and "policy changed" in text and "run/it9" in ev.failures[0]
+
+
+def test_policy_broken_by_an_unpublished_policy_earlier_in_the_window(ev):
+    # the newest samples run the last published policy, but some before them ran an unknown one
+    t_kill = ev.obs.t
+    p, text = _learner_dead(ev, lambda t: "run/it9" if t < t_kill + 0.8 else "run/it3")
+    assert p.broken == 1 and "policy changed" in text
 
 
 def test_policy_broken_when_the_executor_stops(ev):
