@@ -158,7 +158,8 @@ class InputWatch:
         if self.run >= self.depth:
             new = self._overrun(now, f"{self.run} {self.topic} messages taken in a row without the input queue "
                                      f"(depth {self.depth}) running dry: the oldest are being dropped before they "
-                                     f"are judged (a flood at {self.rate(now):.0f} msg/s, or a node starved of CPU)")                 or new
+                                     f"are judged (a flood at {self.rate(now):.0f} msg/s, or a node starved of CPU)"
+                                ) or new
             self.run = 0
         return new
 
@@ -252,7 +253,8 @@ class SafetyJudge:
                                f"tactile {name} has shape {a.shape}, expected {shape}")
             if not np.all(np.isfinite(a)):
                 i = int(np.argwhere(~np.isfinite(a))[0][0])
-                return Verdict(NON_FINITE, f"{f.finger_names[i]}.{name}", float("nan"), 0.0, f"{name} of {f.finger_names[i]} is not finite")
+                return Verdict(NON_FINITE, f"{f.finger_names[i]}.{name}", float("nan"), 0.0,
+                               f"{name} of {f.finger_names[i]} is not finite")
             if a.size and (a.max() > ADC_MAX or a.min() < 0):
                 bad = np.argwhere((a > ADC_MAX) | (a < 0))[0]
                 v = float(a[tuple(bad)])
@@ -277,7 +279,8 @@ class SafetyJudge:
                            f"fingertip positions have shape {tips.shape}, expected ({len(names)}, 3)")
         if not np.all(np.isfinite(tips)):
             i = int(np.argwhere(~np.isfinite(tips))[0][0])
-            return Verdict(NON_FINITE, f"{names[i]}.position", float("nan"), 0.0, f"fingertip position of {names[i]} is not finite")
+            return Verdict(NON_FINITE, f"{names[i]}.position", float("nan"), 0.0,
+                           f"fingertip position of {names[i]} is not finite")
         lo, hi = np.asarray(L.workspace_lower), np.asarray(L.workspace_upper)
         for i, name in enumerate(names):
             if name not in L.workspace_fingers:
@@ -293,7 +296,8 @@ class SafetyJudge:
         L = self.limits
         q = np.asarray(f.joints, float)
         if q.shape != (16,):
-            return Verdict(OUT_OF_RANGE, "joint_states.position", float(q.size), 16.0, f"{q.size} joint positions, expected 16")
+            return Verdict(OUT_OF_RANGE, "joint_states.position", float(q.size), 16.0,
+                           f"{q.size} joint positions, expected 16")
         if not np.all(np.isfinite(q)):
             i = int(np.argwhere(~np.isfinite(q))[0][0])
             return Verdict(NON_FINITE, f"joint_{i}.position", float("nan"), 0.0, f"joint {i} position is not finite")
@@ -303,7 +307,8 @@ class SafetyJudge:
             bad = np.flatnonzero((q < lo) | (q > hi))
             if bad.size:
                 i = int(bad[0])
-                return Verdict(OUT_OF_RANGE, f"joint_{i}.position", float(q[i]), float(lo[i] if q[i] < lo[i] else hi[i]),
+                return Verdict(OUT_OF_RANGE, f"joint_{i}.position", float(q[i]),
+                               float(lo[i] if q[i] < lo[i] else hi[i]),
                                f"joint {i} at {q[i]:.3f} rad outside its range")
         return OK
 
@@ -312,7 +317,8 @@ class SafetyJudge:
         d = np.asarray(delta, float)
         lo, hi = np.asarray(L.action_lower, float), np.asarray(L.action_upper, float)
         if d.shape != lo.shape:
-            return Verdict(COMMAND_BOUNDS, "command.delta", float(d.size), float(lo.size), f"command has {d.size} components, expected {lo.size}")
+            return Verdict(COMMAND_BOUNDS, "command.delta", float(d.size), float(lo.size),
+                           f"command has {d.size} components, expected {lo.size}")
         if not np.all(np.isfinite(d)):
             return Verdict(NON_FINITE, "command.delta", float("nan"), 0.0, "command is not finite")
         for k in range(d.size):
@@ -353,7 +359,8 @@ class SafetyJudge:
         :mod:`dexrl_ros.cdr_peek`); everything else -- part verdicts, watchdog, latching -- is
         done for every frame."""
         v = self._checked(f, key)
-        for part, present in (("tactile", f.pdc is not None), ("tips", f.tips is not None), ("joints", f.joints is not None)):
+        for part, present in (("tactile", f.pdc is not None), ("tips", f.tips is not None),
+                              ("joints", f.joints is not None)):
             if present:
                 self.part_verdicts[part] = v if not v.ok else OK
         if f.pdc is not None:  # the watchdog follows the tactile stream

@@ -27,7 +27,8 @@ def _finger_list(value, what):
         raise ValueError(f"{what} must name at least one finger (an empty list checks nothing)")
     unknown = [n for n in names if n not in FINGERS]
     if unknown:
-        raise ValueError(f"{what}: unknown finger(s) {', '.join(map(repr, unknown))} (the hand has {', '.join(FINGERS)})")
+        raise ValueError(f"{what}: unknown finger(s) {', '.join(map(repr, unknown))} "
+                         f"(the hand has {', '.join(FINGERS)})")
     if len(set(names)) != len(names):
         raise ValueError(f"{what}: a finger is named twice ({', '.join(names)})")
     return names
@@ -55,7 +56,8 @@ class SafetyLimits:
     def __post_init__(self):
         lo, hi = np.asarray(self.workspace_lower, float), np.asarray(self.workspace_upper, float)
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
-            raise ValueError(f"workspace_lower {self.workspace_lower} must be below workspace_upper {self.workspace_upper} (3 values each)")
+            raise ValueError(f"workspace_lower {self.workspace_lower} must be below workspace_upper "
+                             f"{self.workspace_upper} (3 values each)")
         alo, ahi = np.asarray(self.action_lower, float), np.asarray(self.action_upper, float)
         if alo.shape != ahi.shape or not np.all(alo < ahi):
             raise ValueError(f"action_lower {self.action_lower} must be below action_upper {self.action_upper}")
@@ -91,9 +93,11 @@ class SafetyLimits:
             out.append(f"action bounds {list(self.action_lower)}..{list(self.action_upper)} wider than at start-up "
                        f"{list(floor.action_lower)}..{list(floor.action_upper)}")
         if self.stale_timeout > floor.stale_timeout:
-            out.append(f"stale_timeout {self.stale_timeout:g} s longer than its start-up value {floor.stale_timeout:g} s")
+            out.append(f"stale_timeout {self.stale_timeout:g} s longer than its start-up value "
+                       f"{floor.stale_timeout:g} s")
         if self.max_input_rate > floor.max_input_rate:
-            out.append(f"max_input_rate {self.max_input_rate:g} msg/s above its start-up value {floor.max_input_rate:g}")
+            out.append(f"max_input_rate {self.max_input_rate:g} msg/s above its start-up value "
+                       f"{floor.max_input_rate:g}")
         if floor.joint_lower is not None and self.joint_lower is None:
             out.append("joint-limit checks switched off (on at start-up)")
         if floor.joint_lower is not None and self.joint_lower is not None and self.joint_margin > floor.joint_margin:

@@ -24,7 +24,7 @@ RULES = {
     "base": (["reasons.py", "resources.py", "fileio.py", "blas.py", "cdr_peek.py", "integrity.py",
               "handshake.py", "fleet.py", "oscillation.py"], False, set()),
     "sim": (["sim/"], False, {"base"}),
-    "core": (["frames.py", "safety.py", "lockstep.py", "execution.py"], False, {"base", "sim"}),
+    "core": (["frames.py", "safety.py", "safety_limits.py", "lockstep.py", "execution.py"], False, {"base", "sim"}),
     "learning": (["learning/"], False, {"base"}),
     "experiments": (["experiments/"], False, {"learning"}),
     "bags": (["bags/"], False, {"base", "sim", "core"}),
@@ -39,8 +39,8 @@ RULES = {
 }
 
 #: the modules issue 15 names as pure: they must stay in a ROS-free group
-MUST_BE_PURE = ["sim/", "bags/", "safety.py", "execution.py", "training.py", "learning/", "experiments/",
-                "frames.py", "reasons.py", "lockstep.py", "handshake.py", "integrity.py"]
+MUST_BE_PURE = ["sim/", "bags/", "safety.py", "safety_limits.py", "execution.py", "training.py", "learning/",
+                "experiments/", "frames.py", "reasons.py", "lockstep.py", "handshake.py", "integrity.py"]
 
 #: third-party modules allowed in named modules only. ament_index_python is a file lookup (no DDS,
 #: no rclpy) that resources.py tries first and falls back from when it is absent.

@@ -68,7 +68,8 @@ PARAMS = (
     Param("object_width", 0.0, "Object width [m]; 0: the sim config's width (or width_range when set).", 0.0, 0.06),
     Param("timing_mode", "lockstep", "realtime: fixed-rate wall-clock loop; lockstep: one period per command.",
           choices=("realtime", "lockstep"), read_only=True),
-    Param("rate", 100.0, "Control rate in realtime mode [Hz] (the Allegro driver's 100 Hz).", 1.0, 1000.0, read_only=True),
+    Param("rate", 100.0, "Control rate in realtime mode [Hz] (the Allegro driver's 100 Hz).", 1.0, 1000.0,
+          read_only=True),
     Param("publish_clock", True, "Publish /clock with the simulated time in lockstep mode.", read_only=True),
     Param("monitor_timeout", 0.5, "Treat the safety monitor as dead when its last status is older than this [s].",
           0.01, 5.0, read_only=True),
@@ -151,7 +152,8 @@ class HandDriver(common.DexrlNode):
         self._publish_frame()
         self._publish_dynamics(0)
         self.get_logger().info(
-            f"hand driver up: backend={p['backend']}, {p['timing_mode']}, object width {self.obs.object_width * 1000:.1f} mm"
+            f"hand driver up: backend={p['backend']}, {p['timing_mode']}, "
+            f"object width {self.obs.object_width * 1000:.1f} mm"
         )
 
     # -- safety gate ---------------------------------------------------------------------------
@@ -184,9 +186,9 @@ class HandDriver(common.DexrlNode):
     def _on_status(self, msg):
         st = msg.header.stamp
         switch = self.gate.stream_switch
-        self.gate.on_status(lockstep.Status(bool(msg.stopped), int(msg.judged_seq), int(msg.reason), str(msg.reason_text),
-                                            st.sec + st.nanosec * 1e-9, time.monotonic(), int(msg.seq),
-                                            int(msg.incarnation)))
+        self.gate.on_status(lockstep.Status(bool(msg.stopped), int(msg.judged_seq), int(msg.reason),
+                                            str(msg.reason_text), st.sec + st.nanosec * 1e-9, time.monotonic(),
+                                            int(msg.seq), int(msg.incarnation)))
         if self.gate.stream_switch is not switch and self.gate.stream_switch.reason == reasons.FOREIGN_PUBLISHER:
             self.get_logger().error(self.gate.stream_switch.text, throttle_duration_sec=2.0)
         if self.lockstep:
@@ -222,7 +224,8 @@ class HandDriver(common.DexrlNode):
         self.sim_time += self.dt
         if self.log:
             self.log.write(json.dumps({
-                "seq": self.seq, "cmd_seq": None if cmd is None else cmd.seq, "applied": bool(d.applied and cmd is not None),
+                "seq": self.seq, "cmd_seq": None if cmd is None else cmd.seq,
+                "applied": bool(d.applied and cmd is not None),
                 "max_pdc": self.frame_max_pdc, "blocked": "" if d.block is None else d.block.text,
                 "reason": 0 if d.block is None else d.block.reason,
                 "sim_time": round(self.sim_time, 6), "wall": round(time.time(), 6)}) + "\n")

@@ -27,8 +27,8 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
-from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, LearnerProgress, PolicyParams,
-                            SafetyStatus, TaskState)
+from dexrl_msgs.msg import (BioTacArray, EpisodeSummary, FingertipCommand, FingertipState, LearnerProgress,
+                            PolicyParams, SafetyStatus, TaskState)
 from dexrl_msgs.srv import ResetEpisode
 from dexrl_ros import cdr_peek, frames
 from dexrl_ros.execution import EpisodeRunner
@@ -121,7 +121,8 @@ class PolicyExecutor(common.DexrlNode):
 
         self.pub_state = self.create_publisher(TaskState, common.TOPIC_TASK_STATE, common.QOS_SAMPLES)
         self.pub_cmd = self.create_publisher(FingertipCommand, common.TOPIC_COMMAND, common.QOS_STREAM)
-        self.sub_policy = self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy, common.QOS_LATCHED)
+        self.sub_policy = self.create_subscription(PolicyParams, common.TOPIC_POLICY, self._on_policy,
+                                                   common.QOS_LATCHED)
         self.create_subscription(LearnerProgress, common.TOPIC_PROGRESS, self._on_progress, common.QOS_EVENTS)
         self.create_subscription(EpisodeSummary, common.TOPIC_EPISODES, self._on_announced, common.QOS_EVENTS)
         self.create_subscription(SafetyStatus, common.TOPIC_SAFETY, self._on_safety, common.QOS_LATCHED)

@@ -66,7 +66,8 @@ PARAMS = (
           "(non-empty)."),
     Param("action_lower", [-0.1, -0.1], "Lower bounds of a command's delta [normalised units].", length=2),
     Param("action_upper", [0.1, 0.1], "Upper bounds of a command's delta [normalised units].", length=2),
-    Param("stale_timeout", 0.5, "Watchdog: trip when no tactile frame arrived for this long [s, wall clock].", 0.01, 60.0),
+    Param("stale_timeout", 0.5, "Watchdog: trip when no tactile frame arrived for this long [s, wall clock].",
+          0.01, 60.0),
     Param("check_joint_limits", True, "Trip when a joint leaves its range widened by joint_margin."),
     Param("joint_margin", 0.05, "Tolerance on the joint ranges [rad].", 0.0, 1.0),
     Param("require_fingertips", True, "A frame counts as judged only when its fingertip positions were judged too.",
@@ -79,7 +80,8 @@ PARAMS = (
     Param("input_check", "enforce", "What an input flood or lost input messages do: enforce (a stop; no reset while "
           "it lasts) or detect (logged only: benchmarks). Never settable live.", choices=("enforce", "detect"),
           read_only=True),
-    Param("heartbeat_rate", 20.0, "Rate of periodic status messages and watchdog checks [Hz].", 1.0, 1000.0, read_only=True),
+    Param("heartbeat_rate", 20.0, "Rate of periodic status messages and watchdog checks [Hz].", 1.0, 1000.0,
+          read_only=True),
     common.PUBLISHER_CHECK_PARAM,
     Param("sensor_publishers", ["hand_driver"], "Nodes allowed to publish tactile, fingertips and joint_states "
           "(relative to this node's namespace, or absolute).", read_only=True),
