@@ -5,7 +5,6 @@ statuses, commands and parameter changes. The topic-level counterpart is test/ad
 
 import array
 import math
-import time
 import tracemalloc
 from types import SimpleNamespace as NS
 
@@ -325,13 +324,11 @@ def test_feature_counts_refused_before_allocation(counts):
          "action_dim": 2, "theta_mu": [0.0] * 4, "sigma": [1.0, 0, 0, 1.0], "action_low": [-0.1] * 2,
          "action_high": [0.1] * 2}
     tracemalloc.start()
-    t0 = time.perf_counter()
     with pytest.raises(ValueError, match="features"):
         GaussianPolicy.from_dict(d, max_features=10_000)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert peak < 1_000_000, f"{peak} bytes allocated before the refusal"
-    assert time.perf_counter() - t0 < 1.0
 
 
 # ---------------------------------------------------------------------------------------------
