@@ -410,3 +410,14 @@ def test_campaign_modules_import_no_ros():
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_the_campaign_kills_the_graph_of_config_graph_yaml():
+    """One node list: the campaign's victims are the nodes of the shipped graph, each a node
+    executable of the package (resources.NODE_EXECUTABLES)."""
+    from dexrl_ros import graphfile, resources
+    from dexrl_ros.faults.records import NODES
+
+    graph = graphfile.load(resources.config_file("graph.yaml"))
+    assert sorted(NODES) == sorted(n.name for n in graph.nodes)
+    assert set(NODES) <= set(resources.NODE_EXECUTABLES)
