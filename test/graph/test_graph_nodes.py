@@ -66,7 +66,10 @@ def test_driver_publishes_at_configured_rate_in_realtime(procs, probe, ros_env, 
 
 
 class LockstepClient:
-    """The test plays the executor: a zero command for every new frame."""
+    """The test plays the executor: a zero command for every new frame, once the monitor has
+    judged it (as the executor's handshake does): answering faster lets the kinematic driver
+    step at ~500 frames/s while its commands are held, and the monitor, three inputs at that
+    rate on a loaded machine, stops the hand for an input overrun."""
 
     def __init__(self, probe):
         self.probe = probe
@@ -81,7 +84,8 @@ class LockstepClient:
             self.probe.executor.spin_once(timeout_sec=0.01)
             if self.tac:
                 seq = self.tac[-1][1].seq
-                if seq not in self.sent:
+                judged = self.status[-1][1].judged_seq if self.status else -1
+                if seq not in self.sent and judged >= seq:
                     self.sent.add(seq)
                     self.pub.publish(FingertipCommand(seq=seq, mode=0))
 
@@ -103,9 +107,20 @@ def test_injected_over_pressure_latches_stop_and_blocks_commands(procs, probe, r
     first = client.status[0][1]
     assert first.stopped and first.reason == SafetyStatus.REASON_STARTUP, "a monitor starts stopped"
     assert not [e for e in read_log(log) if e["applied"]], "nothing is applied before the first reset"
+    # a monitor that starts while the driver already publishes takes the frames queued meanwhile in
+    # one run: an input overrun, which refuses resets for its 1 s hold (the executor retries, so
+    # do we; any other refusal fails)
     res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
+    end = time.monotonic() + 5.0
+    while not res.success and "input overrun" in res.message and time.monotonic() < end:
+        client.pump(0.2)
+        res = probe.call(Trigger, common.SRV_SAFETY_RESET, Trigger.Request())
     assert res.success, res.message
-    client.pump(1.0)
+    # the driver holds commands for 2 s after the first status of a monitor incarnation (the
+    # status-stream rule, docs/graph.md): lockstep advances once that hold is over
+    end = time.monotonic() + 6.0
+    while len([e for e in read_log(log) if e["applied"]]) <= 20 and time.monotonic() < end:
+        client.pump(0.2)
     n_before = len([e for e in read_log(log) if e["applied"]])
     assert n_before > 20, "lockstep advanced with commands"
     assert not client.status[-1][1].stopped
