@@ -64,8 +64,11 @@ def test_a_second_graphs_monitor_unlocks_nothing(strict):
     gone, the graph recovers."""
     g = strict
     t0 = time.time()
+    # the other graph's monitor says OK whatever it gets: it also takes the frames queued before
+    # its first spin without calling that an input overrun (input_check detect), which a monitor
+    # started into a running graph otherwise does, for a 1 s hold
     other = NodeProcess("safety_monitor", g.env, g.tmp, "safety_monitor.yaml",
-                        {"check_joint_limits": False, "start_stopped": False,
+                        {"check_joint_limits": False, "start_stopped": False, "input_check": "detect",
                          "sensor_publishers": ["hand_driver", "attacker"],
                          "command_publishers": ["policy_executor", "attacker"]})
     try:
