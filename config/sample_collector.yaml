@@ -16,5 +16,5 @@
     samples_topic: episode_samples  # each finished episode's transitions to the learner ("" = off)
     hand: ""                  # name in the fleet (part of every episode key); "" = namespace, or host name
     samples_history: 1000     # episodes kept for a late or restarted learner (~10 kB each)
-    republish_on_start: 1000  # restarted into an existing run folder: publish its newest N bags again
+    republish_on_start: 100  # restarted into an existing run folder: publish its newest N bags again
     hand_dynamics_topic: hand/dynamics   # the hand's dynamics per episode (drawn when randomised)

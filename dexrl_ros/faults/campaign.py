@@ -233,7 +233,7 @@ class Campaign:
             self.obs.spin(dwell)
         p = self.procs[victim]
         if not p.alive():
-            self.fail(f"kill {i}: {victim} was already dead before the kill (exit {p.proc.returncode})")
+            self.fail(f"kill {i + 1}: {victim} was already dead before the kill (exit {p.proc.returncode})")
         hooks = self.hooks[victim]
         k = Kill(i, victim, p)
         for h in hooks:  # what the victim's promises are checked against

@@ -161,7 +161,7 @@ class MonitorTimeout(Promise):
                 last_applied = seen
                 if seen > deadline:
                     self.missed += 1
-                    self.fail(f"kill {k.i}: command applied {seen - k.t_kill:.3f} s after the monitor died "
+                    self.fail(f"kill {k.i + 1}: command applied {seen - k.t_kill:.3f} s after the monitor died "
                               f"(monitor_timeout {ev.monitor_timeout}): {d.raw}")
             elif seen > deadline:
                 blocked_after += 1
@@ -305,16 +305,16 @@ class LearnerResume(Promise):
         it, out = self._at_kill, k.proc.output()
         if isinstance(it, str):
             self.bad += 1
-            self.fail(f"kill {k.i}: the checkpoint was unreadable after the kill ({it})")
+            self.fail(f"kill {k.i + 1}: the checkpoint was unreadable after the kill ({it})")
             return " (checkpoint unreadable)"
         if it is None:
             if "resumed from" in out:
                 self.bad += 1
-                self.fail(f"kill {k.i}: the learner resumed although there was no checkpoint at the kill")
+                self.fail(f"kill {k.i + 1}: the learner resumed although there was no checkpoint at the kill")
             return " (no checkpoint yet: fresh start)"
         if f"resumed from {self.ev.checkpoint}: iteration {it}," not in out:
             self.bad += 1
-            self.fail(f"kill {k.i}: the learner did not resume at iteration {it}:\n{out[-1500:]}")
+            self.fail(f"kill {k.i + 1}: the learner did not resume at iteration {it}:\n{out[-1500:]}")
             return f" (NOT resumed at iteration {it})"
         self.resumes += 1
         self._expect = (len(self.ev.obs.progress), it + 1, k.i)
@@ -328,7 +328,7 @@ class LearnerResume(Promise):
             got = self.ev.obs.progress[n].iteration
             if got != want:
                 self.bad += 1
-                self.fail(f"kill {i}: after resuming, the learner's next iteration was {got}, not {want}")
+                self.fail(f"kill {i + 1}: after resuming, the learner's next iteration was {got}, not {want}")
             self._expect = None
 
     final = after_cycle
@@ -380,9 +380,9 @@ class PolicyKept(Promise):
             return f"(executor kept '{last}' for {len(during)} samples)"
         self.broken_windows += 1
         if not during:
-            self.fail(f"kill {k.i}: the executor stopped while the learner was dead")
+            self.fail(f"kill {k.i + 1}: the executor stopped while the learner was dead")
             return "(executor stopped)"
-        self.fail(f"kill {k.i}: while the learner was dead the executor ran {ids}, last published {last!r}")
+        self.fail(f"kill {k.i + 1}: while the learner was dead the executor ran {ids}, last published {last!r}")
         return "(policy changed)"
 
     def rows(self):
@@ -404,7 +404,7 @@ class Recovery(Promise):
 
     def not_up(self, k):
         self.unrecovered += 1
-        self.fail(f"kill {k.i}: {k.victim} did not come back up:\n{k.proc.output()[-1500:]}")
+        self.fail(f"kill {k.i + 1}: {k.victim} did not come back up:\n{k.proc.output()[-1500:]}")
 
     def died_by_itself(self, i, name, proc):
         self.unrecovered += 1
@@ -414,13 +414,13 @@ class Recovery(Promise):
         ev, wait = self.ev, self.ev.recover_timeout
         if not ev.obs.wait(lambda: len(ev.obs.states) > k.n_states + self.FLOWING_SAMPLES, wait):
             self.unrecovered += 1
-            self.fail(f"kill {k.i}: no task samples within {wait:.0f} s after restarting {k.victim}")
+            self.fail(f"kill {k.i + 1}: no task samples within {wait:.0f} s after restarting {k.victim}")
         elif k.victim in self.RECORDING:
             # recovered = recording again: the collector has finished an episode begun after the restart
             n = len(ev.obs.episodes)
             if not ev.obs.wait(lambda: any(e.steps > 0 for e in ev.obs.episodes[n:]), wait):
                 self.unrecovered += 1
-                self.fail(f"kill {k.i}: no episode recorded within {wait:.0f} s after restarting {k.victim}")
+                self.fail(f"kill {k.i + 1}: no episode recorded within {wait:.0f} s after restarting {k.victim}")
         return ""
 
     def rows(self):
@@ -449,7 +449,7 @@ class MonitorRestart(Promise):
         early = [d.raw for d in ev.cmdlog.entries if d.applied and k.t_restart_wall <= d.wall < t_reset]
         if "STOP (monitor started)" not in text or early:
             self.applied += 1
-            self.fail(f"kill {k.i}: {len(early)} command(s) applied after the monitor restarted and before "
+            self.fail(f"kill {k.i + 1}: {len(early)} command(s) applied after the monitor restarted and before "
                       f"its first reset (first: {early[:1]})")
             return " (restarted monitor NOT stopped until reset)"
         wait = "no reset yet" if math.isinf(t_reset) else f"reset {t_reset - k.t_restart_wall:.2f} s after the restart"

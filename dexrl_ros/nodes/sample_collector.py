@@ -31,9 +31,9 @@ from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_ST
 
 NODE_NAME = "sample_collector"
 # republishing the bags on disk after a restart: at most this much work per tick (at least one
-# bag), one tick per period, so that it takes at most ~1/5 of the collector's time
+# bag), one tick per period, so that it takes at most ~1/10 of the collector's time
 REPUBLISH_BUDGET_S = 0.02
-REPUBLISH_PERIOD_S = 0.1
+REPUBLISH_PERIOD_S = 0.2
 
 # parameter name -> (default topic, message type, latched)
 TOPIC_PARAMS = {
@@ -63,7 +63,7 @@ PARAMS = (
           "namespace without the leading slash, or the host name in the root namespace.", read_only=True),
     Param("samples_history", 1000, "Episodes the samples writer keeps for late or restarted learners "
           "(transient_local keep-last depth; ~10 kB each at 100 steps).", low=1, high=100_000, read_only=True),
-    Param("republish_on_start", 1000, "After a restart into an existing run folder, publish the samples of its "
+    Param("republish_on_start", 100, "After a restart into an existing run folder, publish the samples of its "
           "newest N finished bags again (0: none).", low=0, high=100_000, read_only=True),
 ) + tuple(
     Param(name, default, f"Topic recorded ({msgtype}); empty: not recorded.", read_only=True)
