@@ -202,6 +202,9 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
     try:
         pub_p = probe.node.create_publisher(PolicyParams, common.TOPIC_POLICY, common.QOS_LATCHED)
         pub_e = probe.node.create_publisher(EpisodeSamples, "/bad/episode_samples", fleet_io.samples_qos(100))
+        # latched before the executor starts: it arrives with discovery, usually before the executor's
+        # first look-up of the policy publishers, so it is "not taken" and must be delivered again
+        pub_p.publish(_policy_msg("good"))
         ex = NodeProcess("policy_executor", ros_env, tmp_path, "policy_executor.yaml",
                          {"policy_publishers": ["bad_msgs_probe"]})
         procs.append(ex)
@@ -211,8 +214,7 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
                          ros_args=["-r", "episode_samples:=/bad/episode_samples", "-r", "policy:=/learner_policy"])
         procs.append(ln)
         probe.wait_for(lambda: pub_p.get_subscription_count() and pub_e.get_subscription_count(), 30, "nodes")
-        pub_p.publish(_policy_msg("good"))
-        probe.wait_for(lambda: "policy 'good'" in ex.output(), 10, "the good policy")
+        probe.wait_for(lambda: "policy 'good' (iteration" in ex.output(), 15, "the good policy in force")
         bad = [
             _policy_msg("nan", theta_mu=[math.nan] * 16),
             _policy_msg("short", theta_mu=[0.0] * 3),
