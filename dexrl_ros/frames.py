@@ -131,15 +131,43 @@ def tactile(msg) -> Tactile:
                              f"tactile: fingers[{i}] is named {str(b.finger_name)!r} "
                              f"but finger_names[{i}] is {names[i]!r}")
     order = finger_order(names, "tactile")
+    ordered = [fingers[j] for j in order]
+    fast = _tactile_counts_fast(ordered)
+    if fast is not None:
+        return Tactile(seq, _stamp_ns(msg), *fast)
+    return Tactile(seq, _stamp_ns(msg), *_tactile_counts(ordered))
+
+
+def _tactile_counts_fast(ordered):
+    """The count arrays of fingers in FINGERS order when every field is well-formed, else None
+    (then :func:`_tactile_counts` names the first bad field). One check over all fingers instead
+    of 20 small ones: the converter runs on every frame in the monitor and the executor."""
+    try:
+        scalars = np.array([[b.pdc, b.tdc, b.tac] for b in ordered], dtype=float)
+        pac = [np.asarray(b.pac, dtype=float) for b in ordered]
+        el = [np.asarray(b.electrodes, dtype=float) for b in ordered]
+    except (TypeError, ValueError, AttributeError):
+        return None
+    if scalars.shape != (len(ordered), 3) or any(a.shape != (PAC_LEN,) for a in pac) \
+            or any(a.shape != (ELECTRODES_LEN,) for a in el):
+        return None
+    pac, el = np.stack(pac), np.stack(el)
+    for a in (scalars, pac, el):
+        if not (np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= ADC_MAX):
+            return None
+    return scalars[:, 0].copy(), scalars[:, 1].copy(), scalars[:, 2].copy(), pac, el
+
+
+def _tactile_counts(ordered):
+    """Field by field, finger by finger: the first bad one is a FrameError that names it."""
     rows = {k: [] for k in ("pdc", "tdc", "tac", "pac", "electrodes")}
-    for f, j in zip(FINGERS, order):
-        b = fingers[j]
+    for f, b in zip(FINGERS, ordered):
         for k in ("pdc", "tdc", "tac"):
             rows[k].append(_counts(getattr(b, k), k, f, ()))
         rows["pac"].append(_counts(b.pac, "pac", f, (PAC_LEN,)))
         rows["electrodes"].append(_counts(b.electrodes, "electrodes", f, (ELECTRODES_LEN,)))
-    return Tactile(seq, _stamp_ns(msg), np.array(rows["pdc"]), np.array(rows["tdc"]), np.array(rows["tac"]),
-                   np.stack(rows["pac"]), np.stack(rows["electrodes"]))
+    return (np.array(rows["pdc"]), np.array(rows["tdc"]), np.array(rows["tac"]), np.stack(rows["pac"]),
+            np.stack(rows["electrodes"]))
 
 
 def tips(msg) -> Tips:

@@ -101,6 +101,54 @@ def test_converter_non_finite_tips(bad):
     assert e.value.reason == reasons.NON_FINITE
 
 
+# any value a duck-typed or decoded message may carry in a count field (edges drawn often)
+_edges = st.sampled_from([0, 4095, 4096, -1, 65535, math.nan, math.inf, -math.inf, 2048.5])
+_count_value = st.one_of(_edges, st.integers(-5, 5000), st.floats(allow_nan=True, allow_infinity=True),
+                         st.sampled_from(["7", None, [1, 2], [3]]))
+_count_array = st.one_of(st.lists(st.one_of(st.integers(0, 4095), _edges), min_size=18, max_size=23),
+                         st.sampled_from([None, [[2048] * 22], "2048"]))
+
+
+@FAST
+@given(base=st.lists(st.tuples(st.integers(0, 4095), st.integers(0, 4095)), min_size=4, max_size=4),
+       changes=st.lists(st.tuples(st.integers(0, 3), st.sampled_from(["pdc", "tdc", "tac", "pac", "electrodes"]),
+                                  st.one_of(_count_value, _count_array)), max_size=2))
+def test_converter_fast_path_takes_exactly_what_the_field_checks_take(base, changes):
+    """The one-shot check over all fingers (the per-frame path) returns a result only when the
+    field-by-field check would, and the same arrays; otherwise the field check names the error."""
+    ordered = [NS(pdc=p, tdc=t, tac=2048, pac=[p] * 22, electrodes=[t] * 19) for p, t in base]
+    for i, field, value in changes:  # none: a well-formed frame; else up to two odd fields
+        setattr(ordered[i], field, value)
+    _fast_path_agrees(ordered)
+
+
+@pytest.mark.parametrize("field", ["pdc", "tdc", "tac", "pac", "electrodes"])
+@pytest.mark.parametrize("value", [0, 4095, -1, 4096, 65535, math.nan, math.inf])
+def test_converter_fast_path_edges(field, value):
+    ordered = [NS(pdc=2000, tdc=2500, tac=2048, pac=[2048] * 22, electrodes=[3000] * 19) for _ in NAMES]
+    if field in ("pac", "electrodes"):
+        getattr(ordered[2], field)[5] = value
+    else:
+        setattr(ordered[2], field, value)
+    assert _fast_path_agrees(ordered) == (0 <= value <= 4095)
+
+
+def _fast_path_agrees(ordered):
+    """True when both checks take the frame (with the same arrays), False when both refuse it."""
+    fast = frames._tactile_counts_fast(ordered)
+    try:
+        ref = frames._tactile_counts(ordered)
+    except frames.FrameError:
+        assert fast is None
+        return False
+    except Exception as exc:  # the reference may only fail with a FrameError
+        raise AssertionError(f"field check raised {type(exc).__name__}: {exc}") from exc
+    assert fast is not None, "a well-formed frame must take the fast path"
+    for a, b in zip(fast, ref):
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+    return True
+
+
 @settings(max_examples=40, deadline=None)
 @given(perm=st.permutations(NAMES), pdc=st.lists(st.integers(0, 65535), min_size=4, max_size=4),
        xyz=st.lists(st.tuples(*[st.floats(-1, 1)] * 3), min_size=4, max_size=4), seq=st.integers(0, 2**64 - 1))
