@@ -204,7 +204,7 @@ def test_live_param_accepted_is_applied_only_after_the_set(live_node):
 @pytest.mark.parametrize("name,value,reason", [
     ("limit", 20.0, "above its start-up value"),  # the node's cross-parameter rule (validate)
     ("mode", "c", "one of"),  # Param.check in the on-set callback (choices are not in the descriptor)
-    ("limit", 500.0, ""),  # rclpy's own range check, before any callback
+    ("limit", 500.0, "out of range"),  # rclpy's own range check, before any callback
     ("fixed", 2, "read-only"),  # rclpy: read_only
 ])
 def test_live_param_refused_is_never_applied(live_node, name, value, reason):

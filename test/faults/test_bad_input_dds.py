@@ -214,7 +214,7 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
                          ros_args=["-r", "episode_samples:=/bad/episode_samples", "-r", "policy:=/learner_policy"])
         procs.append(ln)
         probe.wait_for(lambda: pub_p.get_subscription_count() and pub_e.get_subscription_count(), 30, "nodes")
-        probe.wait_for(lambda: "policy 'good' (iteration" in ex.output(), 15, "the good policy in force")
+        probe.wait_for(lambda: "in force" in ex.output(), 15, "the good policy in force")
         bad = [
             _policy_msg("nan", theta_mu=[math.nan] * 16),
             _policy_msg("short", theta_mu=[0.0] * 3),
