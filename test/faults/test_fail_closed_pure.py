@@ -207,19 +207,13 @@ def test_limits_floors():
         assert SafetyLimits(**kw).loosened(floor), kw
 
 
-def test_limits_module_is_ros_free_and_reexported():
+def test_limits_module_is_reexported():
     """SafetyLimits lives in dexrl_ros.safety_limits (split from safety.py); dexrl_ros.safety
-    keeps the names, and neither module pulls in ROS."""
-    import subprocess
-    import sys
+    keeps the names. That neither pulls in ROS is test/test_imports.py's (MUST_BE_PURE)."""
+    import dexrl_ros.safety as s
+    import dexrl_ros.safety_limits as lim
 
-    code = ("import sys, dexrl_ros.safety as s, dexrl_ros.safety_limits as l; "
-            "assert s.SafetyLimits is l.SafetyLimits and s.MAX_INPUT_RATE_CEILING == l.MAX_INPUT_RATE_CEILING; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('rclpy', 'rcl_interfaces', 'dexrl_msgs', 'rosidl_runtime_py', 'rpyutils')))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]", r.stdout
+    assert s.SafetyLimits is lim.SafetyLimits and s.MAX_INPUT_RATE_CEILING == lim.MAX_INPUT_RATE_CEILING
 
 
 def test_list_parameter_takes_rclpy_arrays():

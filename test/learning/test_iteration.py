@@ -118,17 +118,6 @@ def test_reduced_grid_features_can_be_passed_in_and_checkpointed():
     np.testing.assert_array_equal(restored.policy.mean(s), policy.mean(s))
 
 
-def test_no_ros_import_in_the_learning_core():
-    import pathlib
-    import re
-
-    root = pathlib.Path(__file__).resolve().parents[2] / "dexrl_ros"
-    for sub in ("learning", "experiments"):
-        for path in (root / sub).glob("*.py"):
-            text = path.read_text()
-            assert not re.search(r"^\s*(import|from)\s+(rclpy|rosidl|std_msgs|dexrl_msgs)", text, re.M), path
-
-
 def test_lambda_heldout_newest_searches_on_the_newest_batch_only():
     """'newest': after an iteration the held-out sums join the training sums, so A, b (and theta
     for a given lambda) are those of 'all', and the next search sees only the new batch's
