@@ -118,9 +118,10 @@ def replay(raw: RawTopics, cfg, report, dx_desired=None) -> Transitions:
         episodes.setdefault(int(c.episode_id), []).append(c)
     bad = collections.Counter(malformed_frame=raw.malformed)
     parts = []
+    stop_times = [t for t, _, _ in raw.stops]  # bag times of the safety statuses, for bisect
     for n, (eid, cs) in enumerate(episodes.items()):
         cs.sort(key=lambda c: int(c.step))
-        samples = _replay_episode(eid, cs, frames, raw, cfg, dx_desired, bad, report)
+        samples = _replay_episode(eid, cs, frames, raw, stop_times, cfg, dx_desired, bad, report)
         last = n == len(episodes) - 1
         if raw.salvaged and last and not (samples and samples[-1].terminal):
             bad["incomplete_episode"] += max(0, len(samples) - 1)
@@ -141,13 +142,12 @@ def replay(raw: RawTopics, cfg, report, dx_desired=None) -> Transitions:
     return Transitions.concat(parts)
 
 
-def _replay_episode(eid, cs, frames, raw, cfg, dx_desired, bad, report):
+def _replay_episode(eid, cs, frames, raw, stop_times, cfg, dx_desired, bad, report):
     """The rebuilt task states of episode ``eid`` (its commands ``cs``, in step order): the
     executor's EpisodeRunner driven with the recorded commands over the recorded frames and
-    safety stops. Counts what it drops in ``bad``."""
+    safety stops (``stop_times``: their bag times). Counts what it drops in ``bad``."""
     from dexrl_ros.execution import EpisodeRunner
 
-    stop_times = [t for t, _, _ in raw.stops]
     runner = EpisodeRunner(cfg, episode_steps=len(cs), explore=False, dx_desired=dx_desired)
     policy = _RecordedActions()
     runner.set_policy(policy)
