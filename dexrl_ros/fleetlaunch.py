@@ -28,7 +28,7 @@ import dataclasses
 import re
 from pathlib import Path
 
-from dexrl_ros import fleet, graphfile, resources
+from dexrl_ros import fleet, graphfile
 from dexrl_ros.graphfile import GraphError
 
 _KEYS = {"graph", "hands", "learner", "hand_namespace", "per_hand"}
@@ -47,7 +47,7 @@ def load_fleet(path, data, hands=None):
     gfile = f.get("graph", "config/graph.yaml")
     if not isinstance(gfile, str):
         raise GraphError(f"{path}: fleet.graph must be a path, got {gfile!r}")
-    graph = graphfile.load(_find(gfile, path))
+    graph = graphfile.load(graphfile.find(gfile, path, "fleet.graph "))
     n = f.get("hands", 1) if hands is None else hands
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_HANDS:
         raise GraphError(f"{path}: the number of hands must be an integer in 1..{MAX_HANDS}, got {n!r}")
@@ -65,13 +65,6 @@ def load_fleet(path, data, hands=None):
     if bad:
         raise GraphError(f"{path}: fleet.per_hand names node(s) not in {gfile}: {', '.join(sorted(bad))}")
     return expand(graph, n, learner, ns_tpl, per_hand)
-
-
-def _find(gfile, fleet_file):
-    try:  # the package's one lookup of shipped files
-        return resources.find_file(gfile, search=(fleet_file.parent, fleet_file.parent.parent, Path.cwd()))
-    except FileNotFoundError as exc:
-        raise GraphError(f"{fleet_file}: fleet.graph '{gfile}' not found ({exc})") from None
 
 
 _TEMPLATE = re.compile(r"\{([^{}]*)\}")

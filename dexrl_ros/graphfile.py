@@ -77,11 +77,14 @@ class Graph:
         raise KeyError(name)
 
 
-def _resolve(path: str, graph_file: Path) -> Path:
+def find(name: str, beside: Path, what: str) -> Path:
+    """The file ``name`` that graph or fleet file ``beside`` refers to: found next to it, one
+    folder up, in the working directory or among the package's shipped files (the package's one
+    lookup, :func:`dexrl_ros.resources.find_file`); GraphError naming ``what`` if not found."""
     try:
-        return resources.find_file(path, search=(graph_file.parent, graph_file.parent.parent, Path.cwd()))
+        return resources.find_file(name, search=(beside.parent, beside.parent.parent, Path.cwd()))
     except FileNotFoundError as exc:
-        raise GraphError(f"{graph_file}: params_file {exc}") from None
+        raise GraphError(f"{beside}: {what}{exc}") from None
 
 
 def read(path) -> object:
@@ -127,7 +130,7 @@ def parse(path: Path, data) -> Graph:
         if not isinstance(ros_args, list) or not all(isinstance(a, str) for a in ros_args):
             raise GraphError(f"{where}: ros_args must be a list of strings")
         pf = n.get("params_file")
-        nodes.append(NodeSpec(exe, str(n.get("name", exe)), _resolve(pf, path) if pf else None, ros_args,
+        nodes.append(NodeSpec(exe, str(n.get("name", exe)), find(pf, path, "params_file ") if pf else None, ros_args,
                               bool(n.get("may_exit", False))))
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dexrl_ros import fleetlaunch, graphfile
-from dexrl_ros.graphfile import (DEFAULT_SIGTERM_TIMEOUT, NODE_EXECUTABLES, Graph, GraphError,  # noqa: F401
-                                 NodeSpec)  # the graph model, used here and re-exported
+from dexrl_ros.graphfile import NODE_EXECUTABLES, Graph, GraphError, NodeSpec  # noqa: F401 (re-exported)
 
 @dataclass(frozen=True)
 class ExitDecision:
