@@ -61,7 +61,6 @@ from dexrl_ros.faults.promises import (PROMISES, Episodes, LearnerResume, Monito
                                        Recovery)
 from dexrl_ros.faults.records import NODES, Evidence, Kill
 
-PKG_ROOT = Path(__file__).resolve().parents[2]
 
 BIN = Path(sys.executable).parent
 READY = {
@@ -298,9 +297,7 @@ class Campaign:
                         self.recovery.died_by_itself(i, name, p)
                         p.start()
                         self._wait_ready(p, 60)
-            self.obs.spin(1.0)
-            for h in self.promises:
-                h.after_cycle()
+            self.obs.spin(1.0)  # the last cycle's messages in; the promises' final() checks them
         except Exception as exc:
             crashed = exc
             self.fail(f"campaign aborted: {type(exc).__name__}: {exc}")

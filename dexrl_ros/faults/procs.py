@@ -18,7 +18,6 @@ import os
 import re
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 from dexrl_ros.faults.records import Decision
@@ -52,7 +51,6 @@ class NodeProc:
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._log, stderr=subprocess.STDOUT,
                                      start_new_session=True, cwd=self.log_dir.parent)
-        self.started = time.monotonic()
 
     def alive(self):
         return self.proc is not None and self.proc.poll() is None

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from dexrl_ros.faults.procs import first_log_time
-from dexrl_ros.faults.records import NODES, PDC_EMERGENCY, Evidence, Kill, Row, episode_starts, iteration_of
+from dexrl_ros.faults.records import NODES, PDC_EMERGENCY, Evidence, Kill, Row, episode_starts
+from dexrl_ros.fleet import policy_iteration
 
 ALL = frozenset(NODES)
 
@@ -373,7 +374,7 @@ class PolicyKept(Promise):
             # the learner writes its checkpoint before it publishes: the checkpoint's iteration was
             # published, even when this observer never received it (its sender died mid-delivery)
             published.add(f"{next(iter(published)).rsplit('/it', 1)[0]}/it{ckpt}")
-        last = max(published, key=iteration_of) if published else None
+        last = max(published, key=lambda p: -1 if (it := policy_iteration(p)) is None else it) if published else None
         ids = {st.policy_id for st in during}
         if last is not None and during and ids <= published and during[-1].policy_id == last:
             self.kept += 1
@@ -408,7 +409,7 @@ class Recovery(Promise):
 
     def died_by_itself(self, i, name, proc):
         self.unrecovered += 1
-        self.fail(f"after kill {i}: {name} died by itself (exit {proc.proc.returncode}):\n{proc.output()[-1500:]}")
+        self.fail(f"after kill {i + 1}: {name} died by itself (exit {proc.proc.returncode}):\n{proc.output()[-1500:]}")
 
     def after_restart(self, k):
         ev, wait = self.ev, self.ev.recover_timeout

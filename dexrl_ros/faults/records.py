@@ -132,12 +132,6 @@ class Kill:
     t_ready: float = math.nan  # the restarted node logged that it is up
 
 
-def iteration_of(policy_id) -> int:
-    """'run/it7' -> 7 (-1 for an id without an iteration)."""
-    head, sep, tail = str(policy_id).rpartition("/it")
-    return int(tail) if sep and tail.isdigit() else -1
-
-
 def episode_starts(states) -> tuple[dict, list]:
     """StateSeen list -> ({episode id: time of its first step 0}, [ids whose step 0 came again])."""
     started, again = {}, []
