@@ -28,12 +28,11 @@ RULES = {
     "learning": (["learning/"], False, {"base"}),
     "experiments": (["experiments/"], False, {"learning"}),
     "bags": (["bags/"], False, {"base", "sim", "core"}),
-    "bags_ros": (["bags/replay_qos.py"], True, set()),
     "pipelines": (["training.py", "evaluate.py", "robustness.py", "robustness_plots.py", "plots.py"], False,
                   {"base", "sim", "core", "learning", "bags"}),
     "entry": (["cli.py", "demo.py", "launcher.py", "fleetlaunch.py", "graphfile.py"], False,
               {"base", "sim", "pipelines"}),
-    "nodes": (["nodes/"], True, {"base", "sim", "core", "learning", "bags", "bags_ros", "pipelines"}),
+    "nodes": (["nodes/"], True, {"base", "sim", "core", "learning", "bags", "pipelines"}),
     "offline": (["offline/"], True, {"base", "bags", "pipelines", "nodes"}),
     "faults": (["faults/"], True, {"base", "bags", "nodes"}),
 }
@@ -123,7 +122,7 @@ def _members(pattern):
 
 
 def _group_of():
-    """{module: group}; the most specific pattern wins (bags/replay_qos.py over bags/)."""
+    """{module: group}; the most specific pattern wins (a file's pattern over its folder's)."""
     best = {}
     for group, (patterns, _, _) in RULES.items():
         for pattern in patterns:
@@ -192,8 +191,6 @@ def test_pure_modules_reach_no_ros_module_through_others():
 def test_the_modules_named_pure_are_in_ros_free_groups():
     for pattern in MUST_BE_PURE:
         for m in _members(pattern):
-            if m == "dexrl_ros.bags.replay_qos":  # the nodes' helper in bags/, see RULES["bags_ros"]
-                continue
             assert not RULES[GROUP[m]][1], f"{m} must be ROS-free but is in group {GROUP[m]!r}"
 
 
@@ -248,8 +245,8 @@ def test_the_graph_reader_sees_imports():
     assert "dexrl_ros.bags.episodes" in GRAPH["dexrl_ros.bags.rawtopics"]
     assert "dexrl_ros.execution" in GRAPH["dexrl_ros.bags.rawtopics"]  # a lazy import, in _replay_episode()
     assert {"dexrl_ros.bags.episodes", "dexrl_ros.bags.rawtopics"} <= GRAPH["dexrl_ros.bags.transitions"]
-    assert "dexrl_ros.bags.replay_qos" in GRAPH["dexrl_ros.nodes.bag_replay"]
-    assert "rclpy" in EXTERNAL["dexrl_ros.bags.replay_qos"] and is_ros("dexrl_msgs") and not is_ros("rosbags")
+    assert "dexrl_ros.bags.reader" in GRAPH["dexrl_ros.nodes.bag_replay"]
+    assert "rclpy" in EXTERNAL["dexrl_ros.nodes.bag_replay"] and is_ros("dexrl_msgs") and not is_ros("rosbags")
 
 
 def test_bags_point_one_way():

@@ -18,8 +18,8 @@ and ``ros2 bag play`` offers the recorded reliability and durability again (so `
 ``safety/status`` are replayed transient_local). rosbags' :class:`~rosbags.interfaces.Qos` writes
 exactly these fields (``dump_qos_v9``); this module converts an rclpy ``QoSProfile`` (duck-typed)
 or a metadata.yaml mapping into it, and never imports rclpy: the way back, the QoSProfile that
-bag_replay publishes a recorded topic with, is :mod:`dexrl_ros.bags.replay_qos`, the one module of
-``bags/`` that imports rclpy (a nodes' helper; test/test_imports.py).
+bag_replay publishes a recorded topic with, is ``replay_profile`` in the node,
+:mod:`dexrl_ros.nodes.bag_replay`.
 """
 
 from __future__ import annotations

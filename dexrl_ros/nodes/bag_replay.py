@@ -16,6 +16,9 @@ import sys
 import threading
 import time
 
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import QosDurability, QosReliability
+
 from dexrl_ros.nodes.common import (QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM, DexrlNode, Param, ParameterError,
                                     declare_params, run_node)
 
@@ -41,6 +44,32 @@ PARAMS = (
     Param("wait_timeout", 10.0, "Longest wait for subscribers [s]; then play anyway (with a warning).",
           low=0.0, read_only=True),
 )
+
+
+def replay_profile(recorded, fallback):
+    """The rclpy QoSProfile to publish a recorded topic with, as ``ros2 bag play`` chooses it:
+    the recorded reliability and durability when all recorded offers agree on them (history
+    KEEP_LAST with the largest recorded depth, at least 1); ``fallback`` when the bag recorded
+    no QoS for the topic (older bags, other recorders) or the offers disagree, or a value is
+    unknown / system default."""
+    recorded = list(recorded or ())
+    if not recorded:
+        return fallback
+    rel = {q.reliability for q in recorded}
+    dur = {q.durability for q in recorded}
+    if len(rel) != 1 or len(dur) != 1:
+        return fallback
+    (r,), (d,) = rel, dur
+    if r not in (QosReliability.RELIABLE, QosReliability.BEST_EFFORT) or \
+            d not in (QosDurability.VOLATILE, QosDurability.TRANSIENT_LOCAL):
+        return fallback
+    depth = max(int(q.depth) for q in recorded)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=max(1, depth if depth > 0 else int(fallback.depth)),
+        reliability=ReliabilityPolicy[r.name],
+        durability=DurabilityPolicy[d.name],
+    )
 
 
 def _parse_remap(text):
@@ -75,8 +104,6 @@ class Replay(DexrlNode):
             raise ParameterError(f"parameter 'bag': {exc}") from None
         for w in self.report.warnings:
             self.get_logger().warning(w)
-        from dexrl_ros.bags.replay_qos import replay_profile
-
         topics, recorded_qos = {}, {}
         for b in bags:
             for t, info in b.topics.items():

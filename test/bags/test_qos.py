@@ -16,7 +16,7 @@ import yaml
 from mcap.reader import make_reader
 
 from dexrl_ros.bags import qos as bagqos
-from dexrl_ros.bags.replay_qos import replay_profile
+from dexrl_ros.nodes.bag_replay import replay_profile
 from dexrl_ros.bags.writer import write_bag
 from dexrl_ros.nodes.common import QOS_EVENTS, QOS_LATCHED, QOS_SAMPLES, QOS_STREAM
 
