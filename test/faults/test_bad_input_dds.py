@@ -7,6 +7,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import Point
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -112,14 +113,7 @@ atexit.register(_stop_rig)
     st.tuples(st.just("command_len"), st.sampled_from([0, 1, 3, 10])),
 ))
 def test_monitor_never_crashes_and_fails_safe(rclpy_context, ros_env, tmp_path, case):
-    key = id(rclpy_context)
-    if _rig.get("key") != key:
-        if "rig" in _rig:
-            _rig["rig"].proc.stop()
-        _rig.clear()
-        _rig.update(key=key, probe=Probe(rclpy_context, "bad_input_probe"))
-        _rig["rig"] = MonitorRig(_rig["probe"], ros_env, tmp_path)
-    rig = _rig["rig"]
+    rig = _shared_rig(rclpy_context, ros_env, tmp_path)
     rig.healthy()
     kind, v = case
     rig.seq += 1
@@ -151,6 +145,39 @@ def test_monitor_never_crashes_and_fails_safe(rclpy_context, ros_env, tmp_path, 
     rig.send(*frame(rig.seq))
     rig.probe.spin_for(0.1)
     assert rig.status[-1][1].stopped
+
+
+@pytest.mark.parametrize("field,finger,value", [("pac", 2, 4096), ("electrodes", 0, 65535), ("pac", 3, 4095)])
+def test_monitor_checks_every_count_of_every_finger(rclpy_context, ros_env, tmp_path, field, finger, value):
+    """One count inside one finger's array, over DDS: above the 12-bit range it is a stop for
+    OUT_OF_RANGE (the converter checks all fingers at once, and names the field only then); at
+    4095 the frame is good."""
+    rig = _shared_rig(rclpy_context, ros_env, tmp_path)
+    rig.healthy()
+    rig.seq += 1
+    t, f = frame(rig.seq)
+    getattr(t.fingers[finger], field)[5] = value
+    rig.send(t, f)
+    if value > 4095:
+        rig.expect_stop(f"{field}[5] = {value}")
+        assert rig.status[-1][1].reason == SafetyStatus.REASON_OUT_OF_RANGE
+        assert field in rig.status[-1][1].reason_text, rig.status[-1][1].reason_text
+    else:
+        seq = rig.seq
+        rig.probe.wait_for(lambda: rig.status[-1][1].judged_seq >= seq, 5, "the frame judged")
+        assert not rig.status[-1][1].stopped, rig.status[-1][1].reason_text
+
+
+def _shared_rig(rclpy_context, ros_env, tmp_path):
+    """The one monitor process of this module's rig tests (made again for a new rclpy context)."""
+    key = id(rclpy_context)
+    if _rig.get("key") != key:
+        if "rig" in _rig:
+            _rig["rig"].proc.stop()
+        _rig.clear()
+        _rig.update(key=key, probe=Probe(rclpy_context, "bad_input_probe"))
+        _rig["rig"] = MonitorRig(_rig["probe"], ros_env, tmp_path)
+    return _rig["rig"]
 
 
 def test_monitor_judges_content_not_stamps(rclpy_context, ros_env, tmp_path):
