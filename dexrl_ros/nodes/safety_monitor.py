@@ -19,9 +19,10 @@ reset succeeds while it is there. Live parameter changes may tighten the limits,
 them below their start-up values (:meth:`dexrl_ros.safety.SafetyLimits.loosened`).
 
 Floods (docs/faults.md, "Floods"). The node spins a wait-set executor (not the events executor
-the other nodes use): it serves timers (heartbeat, watchdog, publisher checks) and services
-between messages, and its backlog is bounded by the subscriptions' depth, so a flood of its
-inputs cannot silence it. Each input is watched (:class:`dexrl_ros.safety.InputWatch`): more
+the other nodes use; :mod:`dexrl_ros.nodes.direct_inputs`, which takes the input messages
+without rclpy's per-message machinery): it serves timers (heartbeat, watchdog, publisher checks)
+and services between messages, and its backlog is bounded by the subscriptions' depth, so a
+flood of its inputs cannot silence it. Each input is watched (:class:`dexrl_ros.safety.InputWatch`): more
 than ``max_input_rate`` messages per second on one topic is a stop (INPUT_FLOOD), and so is not
 keeping up with it (INPUT_OVERRUN: 50 messages taken in a row without the 50-deep queue running
 dry, or messages DDS reports lost -- the queue is dropping messages unjudged, so the monitor
@@ -52,6 +53,7 @@ from dexrl_msgs.msg import BioTacArray, FingertipCommand, FingertipState, Safety
 from dexrl_ros import cdr_peek, frames, reasons, safety
 from dexrl_ros.nodes import common
 from dexrl_ros.nodes.common import Param
+from dexrl_ros.nodes.direct_inputs import DirectInputExecutor
 
 PARAMS = (
     Param("pdc_emergency", 2280.0, "Emergency threshold on any checked finger's pdc [raw counts] "
@@ -134,6 +136,7 @@ class SafetyMonitor(common.DexrlNode):
         self.inputs = {t: safety.InputWatch(t, p["max_input_rate"], depth=QOS_SENSOR_IN.depth) for t in INPUTS}
         self._input_reason = {}  # topic -> reason code of its newest input verdict (for the log)
         self.memo = cdr_peek.ConvertMemo(capacity=16)  # the converter's results of recent tactile bytes
+        self.direct_inputs = []  # taken by the executor itself (direct_inputs.DirectInputExecutor)
         self._input(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, raw=True)
         self._input(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips)
         self._input(JointState, common.TOPIC_JOINT_STATES, self._on_joints)
@@ -247,6 +250,7 @@ class SafetyMonitor(common.DexrlNode):
 
         box.append(self.create_subscription(msg_type, topic, callback, QOS_SENSOR_IN, raw=raw,
                                             event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost)))
+        self.direct_inputs.append(box[0])
 
     def _input_verdict(self, topic):
         now = time.monotonic()
@@ -376,14 +380,8 @@ class SafetyMonitor(common.DexrlNode):
         self.diag_pub.publish(arr)
 
 
-def _wait_set_executor():
-    from rclpy.executors import SingleThreadedExecutor
-
-    return SingleThreadedExecutor()
-
-
 def main(args=None):
-    return common.run_node(SafetyMonitor, args, executor_factory=_wait_set_executor)
+    return common.run_node(SafetyMonitor, args, executor_factory=DirectInputExecutor)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,127 @@
+"""The safety monitor's executor: its input messages are taken directly, everything else by rclpy.
+
+rclpy's SingleThreadedExecutor serves each message with one wait-set round built in Python over
+all of the node's entities (its four inputs and their QoS events, its parameter services, the
+reset service, three timers), a generator, a task and a coroutine: about 140 us of CPU per
+message measured beside the EventsExecutor's 35 us. The monitor takes four messages per
+lockstep step, and it cannot use the EventsExecutor, whose unbounded event queue lets a flood of
+its inputs silence its timers and services (docs/faults.md, "Floods").
+
+:class:`DirectInputExecutor` keeps the wait-set model, and so its bounds: every round waits on
+*all* of the node's entities, from handle lists kept between rounds. When only inputs (the
+subscriptions a node lists in ``direct_inputs``) are ready, it takes each one's first message
+and calls the subscription's own callback with it (the monitor's callback then drains its queue
+within its budget). When anything else is ready -- a timer, a service request, a guard
+condition, a QoS event -- rclpy's own executor serves every ready entity once, timers before
+subscriptions. So under a flood the timers and services are served between two
+callback budgets, as before; they only cost less between messages.
+
+Uses rclpy's wait-set binding (``rclpy_implementation.WaitSet``, as ``rclpy.executors`` does),
+pinned with the rclpy wheel (requirements/ros.txt).
+"""
+
+from __future__ import annotations
+
+from rclpy.executors import ShutdownException, SingleThreadedExecutor, TimeoutException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.waitable import NumberOfEntities
+
+#: the longest single wait [s]: run_node's own timeout is shorter; this only bounds a caller
+#: that passes None
+MAX_WAIT_S = 1.0
+
+
+class _Entities:
+    """One node's entities, as handle lists to put in a wait set each round."""
+
+    def __init__(self, executor, nodes):
+        self.inputs = {}  # handle pointer -> subscription taken directly
+        self.subs, self.timers, self.services, self.clients, self.guards, self.waitables = [], [], [], [], [], []
+        for node in nodes:
+            for sub in getattr(node, "direct_inputs", ()):
+                self.inputs[sub.handle.pointer] = sub
+            self.subs += [s.handle for s in node.subscriptions]
+            self.timers += [t.handle for t in node.timers]
+            self.services += [s.handle for s in node.services]
+            self.clients += [c.handle for c in node.clients]
+            self.guards += [g.handle for g in node.guards]
+            self.waitables += list(node.waitables)
+        # not the executor's own guard condition: rclpy triggers it after every callback it runs,
+        # so it would make each round a full one; run_node's timeout bounds a wake-up instead
+        n = NumberOfEntities(len(self.subs), len(self.guards), len(self.timers), len(self.clients),
+                             len(self.services))
+        for w in self.waitables:
+            n += w.get_num_entities()
+        self.wait_set = _rclpy.WaitSet(n.num_subscriptions, n.num_guard_conditions, n.num_timers,
+                                       n.num_clients, n.num_services, n.num_events, executor._context.handle)
+        self.input_order = list(self.inputs.values())
+
+
+class DirectInputExecutor(SingleThreadedExecutor):
+    """A SingleThreadedExecutor that takes the ``direct_inputs`` of its nodes itself."""
+
+    def __init__(self, *, context=None):
+        super().__init__(context=context)
+        self._entities = None
+        self.direct_rounds = 0  # rounds in which only inputs were ready (for tests and benchmarks)
+        self.full_rounds = 0
+
+    def add_node(self, node):
+        added = super().add_node(node)
+        self._entities = None
+        return added
+
+    def remove_node(self, node):
+        super().remove_node(node)
+        self._entities = None
+
+    def spin_once(self, timeout_sec=None):
+        e = self._entities
+        if e is None:
+            e = self._entities = _Entities(self, self.get_nodes())
+        if not e.inputs:
+            return super().spin_once(timeout_sec)
+        ws = e.wait_set
+        ws.clear_entities()
+        for h in e.subs:
+            ws.add_subscription(h)
+        for h in e.timers:
+            ws.add_timer(h)
+        for h in e.services:
+            ws.add_service(h)
+        for h in e.clients:
+            ws.add_client(h)
+        for h in e.guards:
+            ws.add_guard_condition(h)
+        for w in e.waitables:
+            w.add_to_wait_set(ws)
+        wait = MAX_WAIT_S if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, MAX_WAIT_S)
+        ws.wait(int(wait * 1e9))
+        if self._is_shutdown or not self._context.ok():
+            return
+        ready = ws.get_ready_entities("subscription")
+        if (ws.get_ready_entities("timer") or ws.get_ready_entities("service")
+                or ws.get_ready_entities("client") or ws.get_ready_entities("guard_condition")
+                or any(w.is_ready(ws) for w in e.waitables) or any(p not in e.inputs for p in ready)):
+            self.full_rounds += 1
+            self._entities = None  # entities may have changed: fetch them again next round
+            return self._full_round()
+        if not ready:
+            return
+        self.direct_rounds += 1
+        for sub in e.input_order:
+            if sub.handle.pointer in ready:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is not None:
+                    sub.callback(got[0])
+
+    def _full_round(self):
+        """rclpy's own round, without waiting: every ready entity once, timers first."""
+        try:
+            for handler, _, _ in self._wait_for_ready_callbacks(0.0):
+                handler()
+                if handler.exception() is not None:
+                    raise handler.exception()
+        except (TimeoutException, ShutdownException):
+            pass  # the round is over (with timeout 0 rclpy ends every round so) or shut down
