@@ -92,12 +92,15 @@ class DexrlNode(Node):
     ``shutdown_requested`` ends the spin loop after the callback in progress (set it with
     :meth:`request_shutdown`; a worker thread may call it), ``exit_code`` is then the process's
     exit code, and :meth:`close` releases what the node holds (files, the simulator, threads): it
-    is called once, while the context is still valid, so a node may still publish in it."""
+    is called once, while the context is still valid, so a node may still publish in it.
+    ``direct_inputs`` lists the subscriptions a :class:`dexrl_ros.nodes.direct_inputs.DirectInputExecutor`
+    takes itself (the safety monitor's inputs); other executors ignore it."""
 
     def __init__(self, node_name: str, **kwargs):
         super().__init__(node_name, **kwargs)
         self.shutdown_requested = False
         self.exit_code = 0
+        self.direct_inputs = []
 
     def request_shutdown(self, exit_code: int = 0):
         """Let run_node end the spin loop and exit with ``exit_code``."""

@@ -2,14 +2,16 @@
 
 rclpy's SingleThreadedExecutor serves each message with one wait-set round built in Python over
 all of the node's entities (its four inputs and their QoS events, its parameter services, the
-reset service, three timers), a generator, a task and a coroutine: about 140 us of CPU per
-message measured beside the EventsExecutor's 35 us. The monitor takes four messages per
+reset service, three timers), a generator, a task and a coroutine. Measured on this machine (a
+node with four subscriptions, their message_lost events and three timers, messages at 4 kHz):
+137 us of CPU per message, the EventsExecutor 34 us, this executor 36 us. The monitor takes four messages per
 lockstep step, and it cannot use the EventsExecutor, whose unbounded event queue lets a flood of
 its inputs silence its timers and services (docs/faults.md, "Floods").
 
 :class:`DirectInputExecutor` keeps the wait-set model, and so its bounds: every round waits on
 *all* of the node's entities, from handle lists kept between rounds. When only inputs (the
-subscriptions a node lists in ``direct_inputs``) are ready, it takes each one's first message
+subscriptions a node lists in ``direct_inputs``, an attribute of every
+:class:`~dexrl_ros.nodes.common.DexrlNode`) are ready, it takes each one's first message
 and calls the subscription's own callback with it (the monitor's callback then drains its queue
 within its budget). When anything else is ready -- a timer, a service request, a guard
 condition, a QoS event -- rclpy's own executor serves every ready entity once, timers before
@@ -38,7 +40,7 @@ class _Entities:
         self.inputs = {}  # handle pointer -> subscription taken directly
         self.subs, self.timers, self.services, self.clients, self.guards, self.waitables = [], [], [], [], [], []
         for node in nodes:
-            for sub in getattr(node, "direct_inputs", ()):
+            for sub in node.direct_inputs:  # DexrlNode's (a plain rclpy Node must be given one)
                 self.inputs[sub.handle.pointer] = sub
             self.subs += [s.handle for s in node.subscriptions]
             self.timers += [t.handle for t in node.timers]

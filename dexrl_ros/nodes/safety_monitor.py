@@ -136,7 +136,6 @@ class SafetyMonitor(common.DexrlNode):
         self.inputs = {t: safety.InputWatch(t, p["max_input_rate"], depth=QOS_SENSOR_IN.depth) for t in INPUTS}
         self._input_reason = {}  # topic -> reason code of its newest input verdict (for the log)
         self.memo = cdr_peek.ConvertMemo(capacity=16)  # the converter's results of recent tactile bytes
-        self.direct_inputs = []  # taken by the executor itself (direct_inputs.DirectInputExecutor)
         self._input(BioTacArray, common.TOPIC_TACTILE, self._on_tactile, raw=True)
         self._input(FingertipState, common.TOPIC_FINGERTIPS, self._on_tips)
         self._input(JointState, common.TOPIC_JOINT_STATES, self._on_joints)
@@ -250,7 +249,7 @@ class SafetyMonitor(common.DexrlNode):
 
         box.append(self.create_subscription(msg_type, topic, callback, QOS_SENSOR_IN, raw=raw,
                                             event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost)))
-        self.direct_inputs.append(box[0])
+        self.direct_inputs.append(box[0])  # taken by the executor itself (DirectInputExecutor)
 
     def _input_verdict(self, topic):
         now = time.monotonic()
