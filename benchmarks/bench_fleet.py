@@ -287,7 +287,8 @@ def classify(frames):
         return f"publish {topic}"
     if any("rosbags" in f or "bags/writer.py" in f or "/mcap/" in f for f in files):
         return "bag writes"
-    cbs = [n for n, f in zip(names, files) if "nodes/" in f and n not in ("main", "run_node", "<module>", "_spin_for")]
+    cbs = [n for n, f in zip(names, files) if "nodes/" in f and n not in ("main", "run_node", "<module>", "_spin_for")
+           and "direct_inputs.py" not in f]  # the monitor's executor is the executor, not a callback
     if not cbs:
         libs = [_lib(f) for f in frames[(py[-1][0] + 1) if py else 0:]]
         pkgs = sorted({m.group(1) for x in libs if x for m in [re.match(r"lib(\w+?)__rosidl_generator_py", x)] if m})
