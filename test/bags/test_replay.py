@@ -105,13 +105,16 @@ def test_replay_keeps_timing(rclpy_context, ros_env, tmp_path):
 
 
 def test_replay_as_fast_as_possible_and_bad_bag(ros_env, tmp_path):
-    path, msgs = _bag(tmp_path)
-    t0 = time.monotonic()
+    # recorded an hour apart: replayed at the recorded pace this would take two hours, and the
+    # run below would hit its timeout; rate 0 ignores the gaps (no timing asserted)
+    t = 1_700_000_000_000_000_000
+    hour = 3600 * 1_000_000_000
+    msgs = [("/tactile", t + k * hour, synth.serialize_message(synth.tactile(k, t + k * hour))) for k in range(3)]
+    path = write_bag(tmp_path / "hours", msgs, {"/tactile": synth.TOPICS["/tactile"]})
     proc = subprocess.run([str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "-p", f"bag:={path}", "-p", "rate:=0.0"],
                           env=ros_env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
-    assert f"published {len(msgs) + 1} messages" in proc.stderr
-    assert time.monotonic() - t0 < 15
+    assert f"published {len(msgs)} messages" in proc.stderr
     bad = subprocess.run([str(ROOT / ".venv/bin/bag_replay"), "--ros-args", "-p", f"bag:={tmp_path}/missing"],
                          env=ros_env, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "missing: no such file or folder" in bad.stderr and "Traceback" not in bad.stderr
