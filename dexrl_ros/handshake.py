@@ -60,6 +60,15 @@ class ResetHandshake:
         self.safety_since = now
         return ["call_safety"]
 
+    def hand_call_failed(self):
+        """The hand-reset call was not sent (no server yet) or failed without an answer: the
+        next :meth:`tick` calls again, without waiting for the call timeout."""
+        self.hand_since = None
+
+    def safety_call_failed(self):
+        """The same for the safety-reset call."""
+        self.safety_since = None
+
     def on_safety_reply(self, success: bool) -> list:
         self.safety_since = None
         return self._start() if (success and self.active and self.hand_done) else []

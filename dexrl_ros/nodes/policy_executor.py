@@ -327,7 +327,7 @@ class PolicyExecutor(common.DexrlNode):
 
     def _send_reset(self):
         if not self.cli_reset.service_is_ready():
-            self.handshake.hand_since = None  # the timer retries
+            self.handshake.hand_call_failed()  # the timer retries
             return
         seed = self.params["reset_seed"]
         # a retry after a refused reset must not repeat the same random start
@@ -345,7 +345,7 @@ class PolicyExecutor(common.DexrlNode):
             res = fut.result()
         except Exception as exc:
             self.get_logger().warning(f"hand reset failed: {exc}; retrying")
-            self.handshake.hand_since = None
+            self.handshake.hand_call_failed()
             return
         if not res.success:
             self.get_logger().warning(f"hand reset refused: {res.message}; retrying")
@@ -353,7 +353,7 @@ class PolicyExecutor(common.DexrlNode):
 
     def _send_safety_reset(self):
         if not self.cli_safety.service_is_ready():
-            self.handshake.safety_since = None
+            self.handshake.safety_call_failed()
             return
         self.safety_future = self.cli_safety.call_async(Trigger.Request())
         self.safety_future.add_done_callback(self._on_safety_done)
@@ -366,7 +366,7 @@ class PolicyExecutor(common.DexrlNode):
             res = fut.result()
         except Exception as exc:
             self.get_logger().warning(f"safety reset failed: {exc}")
-            self.handshake.safety_since = None
+            self.handshake.safety_call_failed()
             return
         if not res.success:
             self.get_logger().warning(f"safety reset refused: {res.message}", throttle_duration_sec=2.0)

@@ -503,7 +503,8 @@ def test_no_command_is_applied_after_an_unsafe_frame_until_a_valid_reset(events,
 
 
 @settings(max_examples=300, deadline=None)
-@given(events=st.lists(st.tuples(st.sampled_from(["begin", "hand", "status", "safety", "tick"]), st.booleans(),
+@given(events=st.lists(st.tuples(st.sampled_from(["begin", "hand", "status", "safety", "tick", "hand_failed",
+                                                  "safety_failed"]), st.booleans(),
                                  st.integers(0, 3), st.floats(0, 3)), max_size=60))
 def test_handshake_starts_only_after_a_hand_reset_and_a_clear_monitor(events):
     h = ResetHandshake(call_timeout=2.0)
@@ -525,6 +526,12 @@ def test_handshake_starts_only_after_a_hand_reset_and_a_clear_monitor(events):
         elif kind == "safety":
             acts = h.on_safety_reply(ok)
             safety_ok = ok
+        elif kind == "hand_failed":
+            h.hand_call_failed()
+            acts = []
+        elif kind == "safety_failed":
+            h.safety_call_failed()
+            acts = []
         else:
             acts = h.tick(now, 1.0, *status)
         if "start" in acts:
@@ -533,3 +540,15 @@ def test_handshake_starts_only_after_a_hand_reset_and_a_clear_monitor(events):
             hand_ok_seq, safety_ok = None, False
         if "call_safety" in acts:
             assert status[0] and status[1] >= h.min_seq, "a safety reset before the fresh frame was judged"
+
+
+def test_a_failed_reset_call_is_retried_at_the_next_tick_not_after_the_timeout():
+    h = ResetHandshake(call_timeout=2.0)
+    assert h.begin(0.0) == ["call_hand"] and h.attempt == 1
+    assert h.tick(0.1, 1.0, True, -1) == []  # the call is in flight: no second one
+    h.hand_call_failed()  # no server yet, or the call failed without an answer
+    assert h.tick(0.2, 1.0, True, -1) == ["call_hand"] and h.attempt == 2
+    assert h.on_hand_reply(True, 7, 0.3, True, 7) == ["call_safety"]
+    h.safety_call_failed()
+    assert h.tick(0.4, 1.0, True, 7) == ["call_safety"]
+    assert h.on_safety_reply(True) == ["start"]
