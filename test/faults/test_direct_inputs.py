@@ -34,7 +34,8 @@ class Receiver:
             self.node.create_subscription(UInt32, "in_a", lambda m: self.got["a"].append(m.data), QOS),
             self.node.create_subscription(UInt32, "in_b", lambda m: self.got["b"].append(m.data), QOS),
         ]
-        self.node.create_timer(timer_period, self._tick)
+        if timer_period:  # None: no timer, so no round is a full one because a timer is due
+            self.node.create_timer(timer_period, self._tick)
         self.node.create_service(Trigger, "poke", self._poke)
         self.ex = DirectInputExecutor(context=ctx)
         self.ex.add_node(self.node)
@@ -88,10 +89,11 @@ def test_every_direct_input_message_arrives_once_in_order(rclpy_context):
     tx.destroy_node()
 
 
-def test_a_flood_of_direct_inputs_does_not_starve_timers_or_services(rclpy_context):
+@pytest.mark.parametrize("timer_period", [0.05, None], ids=["with_timer", "service_only"])
+def test_a_flood_of_direct_inputs_does_not_starve_timers_or_services(rclpy_context, timer_period):
     import rclpy
 
-    rx = Receiver(rclpy_context, timer_period=0.05)
+    rx = Receiver(rclpy_context, timer_period=timer_period)
     flood_ctx = rclpy.context.Context()
     rclpy.init(context=flood_ctx)  # a separate flooding participant, as an attacker would be
     try:
@@ -132,11 +134,32 @@ def test_a_flood_of_direct_inputs_does_not_starve_timers_or_services(rclpy_conte
         spinner.join()
         stop.set()
         flooder.join(5.0)
-        # 2 s of flood at a 20 Hz timer: 40 ticks due; a starved timer gets none
-        assert rx.ticks - ticks0 >= 10, f"{rx.ticks - ticks0} timer ticks in 2 s of flood"
+        if timer_period:  # 2 s of flood at a 20 Hz timer: 40 ticks due; a starved timer gets none
+            assert rx.ticks - ticks0 >= 10, f"{rx.ticks - ticks0} timer ticks in 2 s of flood"
         assert fut.done() and fut.result().success, "the service was not served during the flood"
         assert rx.served >= 1
         assert rx.ex.direct_rounds > 0
     finally:
         flood_ctx.try_shutdown()
         rx.node.destroy_node()
+
+
+def test_guard_conditions_and_tasks_run_between_direct_inputs(rclpy_context):
+    """What the monitor does not use today, but the executor promises: a node's guard condition
+    and a task (a future's callback) run, though only inputs wake the wait otherwise."""
+    rx = Receiver(rclpy_context, timer_period=None)
+    fired = []
+    gc = rx.node.create_guard_condition(lambda: fired.append(1))
+    for _ in range(3):
+        rx.ex.spin_once(timeout_sec=0.05)
+    for k in range(5):
+        gc.trigger()
+        assert rx.spin_until(lambda: len(fired) == k + 1, 2.0), f"guard trigger {k + 1}: ran {len(fired)} times"
+    ran = []
+
+    async def job():
+        ran.append(1)
+
+    rx.ex.create_task(job)
+    assert rx.spin_until(lambda: ran, 2.0), "a task created on the executor did not run"
+    rx.node.destroy_node()
