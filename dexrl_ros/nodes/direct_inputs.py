@@ -62,6 +62,10 @@ class _Entities:
             n += w.get_num_entities()
         self.wait_set = _rclpy.WaitSet(n.num_subscriptions, n.num_guard_conditions, n.num_timers,
                                        n.num_clients, n.num_services, n.num_events, executor._context.handle)
+        ws = self.wait_set
+        #: what each round puts in the wait set, by kind (the waitables add themselves)
+        self.adds = ((ws.add_subscription, self.subs), (ws.add_timer, self.timers), (ws.add_service, self.services),
+                     (ws.add_client, self.clients), (ws.add_guard_condition, self.guards))
         self.input_order = list(self.inputs.values())
 
 
@@ -94,16 +98,9 @@ class DirectInputExecutor(SingleThreadedExecutor):
         ws = e.wait_set
         try:
             ws.clear_entities()
-            for h in e.subs:
-                ws.add_subscription(h)
-            for h in e.timers:
-                ws.add_timer(h)
-            for h in e.services:
-                ws.add_service(h)
-            for h in e.clients:
-                ws.add_client(h)
-            for h in e.guards:
-                ws.add_guard_condition(h)
+            for add, handles in e.adds:
+                for h in handles:
+                    add(h)
             for w in e.waitables:
                 w.add_to_wait_set(ws)
         except Exception:  # an entity destroyed since the lists were made: rclpy's round, then new lists
