@@ -22,6 +22,9 @@ stacks; py-spy must be installed: pip install py-spy) and prints where the CPU g
 per node the share of its threads (the Python main thread vs DDS's own threads, from
 /proc/<pid>/task) and, for the main thread, publish per topic, take + deserialise per message
 package, each callback's own Python time, the simulation, the learning core and bag writes.
+DIR/run must not exist yet (or be empty): the hand runs there, and a collector started in an old run folder
+republishes its newest episodes, which the counter would take for new samples (an earlier
+"faster under py-spy" figure, 3.4 ms per sample at 426 samples/s, came from exactly that).
 
 Usage: .venv/bin/python benchmarks/bench_fleet.py [--backend mujoco|kinematic] [--samples N]
        [--hands 1,2,4] [--converge-hands 1,4 | --no-converge] [--profile DIR]
@@ -94,6 +97,11 @@ class Fleet:
         from dexrl_ros import fleetlaunch, launcher
 
         self.work = Path(work)
+        if self.work.exists() and any(self.work.iterdir()):
+            # a collector started in an old run folder republishes that folder's newest episodes
+            # (republish_on_start), and the counter would take them for new samples
+            raise SystemExit(f"bench_fleet: {self.work} is not empty; its old episodes would be republished and "
+                             "counted as new samples: give a new folder")
         self.work.mkdir(parents=True, exist_ok=True)
         graph = launcher.load_graph(ROOT / "config" / "fleet.yaml", hands)
         learner = [f"checkpoint:={self.work / 'ck.npz'}", "resume:=false", f"policy_out:={self.work / 'policy.json'}",
@@ -162,9 +170,14 @@ def _counter(env):
     node = Node("bench_fleet_counter", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    seen = []
-    node.create_subscription(EpisodeSamples, "/fleet/episode_samples", lambda m: seen.append((time.monotonic(), m.n)),
-                             fleet_io.samples_qos(5000))
+    seen, keys = [], set()
+
+    def count(m):  # each episode once: a collector may send one again (history, republish)
+        if m.key not in keys:
+            keys.add(m.key)
+            seen.append((time.monotonic(), m.n))
+
+    node.create_subscription(EpisodeSamples, "/fleet/episode_samples", count, fleet_io.samples_qos(5000))
 
     def close():
         ex.shutdown()
