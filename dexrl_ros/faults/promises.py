@@ -341,7 +341,9 @@ class LearnerResume(Promise):
 class PolicyKept(Promise):
     """While the learner is dead the executor keeps running on the last policy the learner
     published: every task sample of the window under a published policy, the newest ones under
-    its last. The learner stays dead until the window holds samples."""
+    its last. A learner killed between writing its checkpoint and publishing that iteration's policy
+    leaves it open which of the two is its last, so either passes. The learner stays dead until
+    the window holds samples."""
 
     victims = frozenset({"learner"})
     WINDOW_SAMPLES = 30
@@ -370,20 +372,30 @@ class PolicyKept(Promise):
         # what the dead learner had published: everything received by now (a policy sent just before
         # the kill can reach this observer later than the executor)
         published = {p.policy_id for p in ev.obs.policies}
+
+        def newest(ids):
+            return max(ids, key=lambda p: -1 if (it := policy_iteration(p)) is None else it) if ids else None
+
+        last = newest(published)
+        lasts = {last}  # what the executor may rightly run last
         if isinstance(ckpt, int) and published:
-            # the learner writes its checkpoint before it publishes: the checkpoint's iteration was
-            # published, even when this observer never received it (its sender died mid-delivery)
-            published.add(f"{next(iter(published)).rsplit('/it', 1)[0]}/it{ckpt}")
-        last = max(published, key=lambda p: -1 if (it := policy_iteration(p)) is None else it) if published else None
+            # the learner writes its checkpoint before it publishes: the checkpoint's policy may have
+            # been sent to the executor but not to this observer (the sender died mid-delivery), or
+            # to nobody (killed between the checkpoint and the publish). So the executor may run
+            # either that policy or the newest one this observer received.
+            ck_policy = f"{next(iter(published)).rsplit('/it', 1)[0]}/it{ckpt}"
+            published.add(ck_policy)
+            lasts = {last, newest(published)}
         ids = {st.policy_id for st in during}
-        if last is not None and during and ids <= published and during[-1].policy_id == last:
+        if last is not None and during and ids <= published and during[-1].policy_id in lasts:
             self.kept += 1
-            return f"(executor kept '{last}' for {len(during)} samples)"
+            return f"(executor kept '{during[-1].policy_id}' for {len(during)} samples)"
         self.broken_windows += 1
         if not during:
             self.fail(f"kill {k.i + 1}: the executor stopped while the learner was dead")
             return "(executor stopped)"
-        self.fail(f"kill {k.i + 1}: while the learner was dead the executor ran {ids}, last published {last!r}")
+        self.fail(f"kill {k.i + 1}: while the learner was dead the executor ran {ids}, last published "
+                  f"{' or '.join(sorted(map(repr, lasts)))}")
         return "(policy changed)"
 
     def rows(self):

@@ -293,6 +293,18 @@ def test_policy_kept_counts_the_checkpointed_iteration_as_published(ev):
     assert kept(p)
 
 
+def test_policy_kept_when_the_learner_died_between_checkpoint_and_publish(ev):
+    # the checkpoint says it4, but it4 never left the learner: the executor rightly keeps it3
+    p, text = _learner_dead(ev, "run/it3", ckpt=4)
+    assert kept(p) and "kept 'run/it3'" in text
+
+
+def test_policy_broken_by_a_policy_older_than_the_last_two(ev):
+    # the checkpoint admits it4 or it3 (the newest received); it2 was replaced before the kill
+    p, text = _learner_dead(ev, "run/it2", ckpt=4)
+    assert p.broken == 1 and "policy changed" in text and "'run/it3' or 'run/it4'" in ev.failures[0]
+
+
 def test_policy_broken_by_an_unpublished_policy(ev):
     p, text = _learner_dead(ev, "run/it9")
     assert p.broken == 1 and "policy changed" in text and "run/it9" in ev.failures[0]
