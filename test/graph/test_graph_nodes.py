@@ -45,17 +45,20 @@ def start(procs, *args, **kw):
 
 
 def test_driver_publishes_at_configured_rate_in_realtime(procs, probe, ros_env, tmp_path):
+    # 40 Hz, not the default 100: a driver that ignored the parameter would fail. The bounds are
+    # wide (a loaded machine delays a timer; it never runs one faster): the test is about the
+    # parameter being honoured, not about timing precision
     js = probe.subscribe(JointState, common.TOPIC_JOINT_STATES, common.QOS_STREAM)
     tac = probe.subscribe(BioTacArray, common.TOPIC_TACTILE, common.QOS_STREAM)
     start(procs, "hand_driver", ros_env, tmp_path, "hand_driver.yaml",
-          dict(KIN, timing_mode="realtime", rate=100.0, require_monitor=False))
-    probe.wait_for(lambda: len(tac) > 20, 20, "tactile frames")
+          dict(KIN, timing_mode="realtime", rate=40.0, require_monitor=False))
+    probe.wait_for(lambda: len(tac) > 10, 20, "tactile frames")
     js.clear(), tac.clear()
     probe.spin_for(2.0)
     for box in (js, tac):
         t = np.array([x[0] for x in box])
         rate = (len(t) - 1) / (t[-1] - t[0])
-        assert 90.0 < rate < 110.0, f"{rate:.1f} Hz"
+        assert 28.0 < rate < 46.0, f"{rate:.1f} Hz"
     m = js[-1][1]
     assert list(m.name) == [f"joint_{i}.0" for i in range(16)] and len(m.position) == 16
     frame = tac[-1][1]
