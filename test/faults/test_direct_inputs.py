@@ -163,3 +163,31 @@ def test_guard_conditions_and_tasks_run_between_direct_inputs(rclpy_context):
     rx.ex.create_task(job)
     assert rx.spin_until(lambda: ran, 2.0), "a task created on the executor did not run"
     rx.node.destroy_node()
+
+
+def test_an_entity_destroyed_between_rounds_does_not_stop_the_spin(rclpy_context):
+    """The executor keeps its handle lists between rounds: a timer destroyed meanwhile makes the
+    next round rclpy's own, with new lists, and inputs and the other timer go on."""
+    rx = Receiver(rclpy_context, timer_period=0.3)  # slow timers: rounds without one due
+    doomed = []
+    extra = rx.node.create_timer(0.2, lambda: doomed.append(1))
+    tx = _node(rclpy_context, "sender")
+    pub = tx.create_publisher(UInt32, "in_a", QOS)
+    _wait_matched([pub])
+    assert rx.spin_until(lambda: doomed and rx.ticks, 5.0)
+    # a direct round last, so that the executor's lists are kept (a full round drops them)
+    pub.publish(UInt32(data=10**6))
+    assert rx.spin_until(lambda: rx.got["a"] and rx.ex._entities is not None, 5.0)
+    assert extra.handle in rx.ex._entities.timers
+    rx.got["a"].clear()
+    rx.node.destroy_timer(extra)
+    ticks0, fired = rx.ticks, len(doomed)
+    for i in range(50):
+        pub.publish(UInt32(data=i))
+        rx.ex.spin_once(timeout_sec=0.01)
+    assert rx.spin_until(lambda: len(rx.got["a"]) == 50 and rx.ticks > ticks0 + 1, 10.0), \
+        (len(rx.got["a"]), rx.ticks - ticks0)
+    assert rx.got["a"] == list(range(50))
+    assert len(doomed) == fired  # the destroyed timer never ran again
+    rx.node.destroy_node()
+    tx.destroy_node()
