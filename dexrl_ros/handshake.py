@@ -30,6 +30,10 @@ class ResetHandshake:
         self.safety_since: float | None = None  # a safety-reset call in flight since
         self.min_seq = -1
         self.attempt = 0
+        #: hand-reset calls given up in a row for want of any answer (a reply, even a refusal,
+        #: sets it back to 0): many in a row while the service is matched mean the connection to
+        #: the driver is half open (docs/faults.md, "Known limits")
+        self.hand_unanswered = 0
 
     def begin(self, now: float) -> list:
         if self.active:
@@ -44,6 +48,7 @@ class ResetHandshake:
 
     def on_hand_reply(self, success: bool, seq: int, now: float, stopped: bool, judged_seq: int) -> list:
         self.hand_since = None
+        self.hand_unanswered = 0
         if not self.active or not success:
             return []  # the timer retries
         self.min_seq, self.hand_done = int(seq), True
@@ -83,6 +88,7 @@ class ResetHandshake:
         limit = max(self.call_timeout, retry_after)
         if self.hand_since is not None and now - self.hand_since > limit:
             self.hand_since = None
+            self.hand_unanswered += 1
             out.append("drop_hand")
         if self.safety_since is not None and now - self.safety_since > limit:
             self.safety_since = None

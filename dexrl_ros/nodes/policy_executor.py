@@ -46,6 +46,10 @@ MAX_POLICY_FEATURES = 10_000
 #: a reset or safety-reset call unanswered this long [s] is given up and retried: a request to a
 #: server that died (kill -9 of the driver or the monitor) is never answered
 CALL_TIMEOUT = 2.0
+#: this many hand resets unanswered in a row (about 20 s) is reported as an error, and again every
+#: as many more: the driver's service is matched but its replies do not arrive (a half-open DDS
+#: connection after kill -9s, docs/faults.md "Known limits", which a restart of this node cleared)
+UNANSWERED_RESETS_ERROR = 10
 
 PARAMS = (
     Param("task_config", "", "Path of a sim.yaml whose 'task' and 'biotac' sections define the task; "
@@ -314,6 +318,12 @@ class PolicyExecutor(common.DexrlNode):
             elif a == "drop_hand":
                 self._drop(self.cli_reset, self.reset_future, "hand reset")
                 self.reset_future = None
+                n = self.handshake.hand_unanswered
+                if n % UNANSWERED_RESETS_ERROR == 0:
+                    self.get_logger().error(
+                        f"hand reset: {n} calls in a row got no answer although {self.cli_reset.service_name} is "
+                        "matched: the connection to the driver looks half open (docs/faults.md, 'Known limits'); "
+                        "the hand stays idle; restarting this node cleared it")
             elif a == "drop_safety":
                 self._drop(self.cli_safety, self.safety_future, "safety reset")
                 self.safety_future = None

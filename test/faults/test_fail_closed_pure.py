@@ -542,6 +542,24 @@ def test_handshake_starts_only_after_a_hand_reset_and_a_clear_monitor(events):
             assert status[0] and status[1] >= h.min_seq, "a safety reset before the fresh frame was judged"
 
 
+def test_unanswered_hand_resets_are_counted_in_a_row():
+    # what the executor reports as a half-open connection: calls given up, not calls refused
+    h = ResetHandshake(call_timeout=2.0)
+    h.begin(0.0)
+    now = 0.0
+    for k in range(1, 4):
+        now += 2.5
+        acts = h.tick(now, 1.0, True, -1)
+        assert acts == ["drop_hand", "call_hand"] and h.hand_unanswered == k
+    h.hand_call_failed()  # not sent (no server): not an unanswered call
+    assert h.hand_unanswered == 3
+    h.on_hand_reply(False, 0, now + 0.1, True, -1)  # a refusal is an answer
+    assert h.hand_unanswered == 0
+    h.tick(now + 0.2, 1.0, True, -1)
+    h.tick(now + 3.0, 1.0, True, -1)
+    assert h.hand_unanswered == 1
+
+
 def test_a_failed_reset_call_is_retried_at_the_next_tick_not_after_the_timeout():
     h = ResetHandshake(call_timeout=2.0)
     assert h.begin(0.0) == ["call_hand"] and h.attempt == 1
