@@ -334,7 +334,7 @@ def run_node(node_factory, args=None, executor_factory=None) -> int:
     import os
 
     # localhost-only discovery unless the user chose otherwise (rcl's own default is SUBNET);
-    # see README "Opening a graph to other hosts"
+    # see README "Threat model"
     if not any(os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS")):
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     try:
