@@ -183,8 +183,9 @@ def _text(msg, name):
 def decode(msg, state_dim=STATE_DIM, action_dim=ACTION_DIM, max_samples=MAX_SAMPLES) -> FleetEpisode:
     """FleetEpisode from an EpisodeSamples message (or any object with its fields). Checks the
     dimensions and every array length against n (and n against ``max_samples``) before building
-    arrays; raises EpisodeSamplesError naming the field. Values (NaN, inf) are checked by the
-    learning core when the samples are added."""
+    arrays; raises EpisodeSamplesError naming the field. Values (NaN, inf, actions outside the
+    learner's bounds, states far outside its feature grid) are checked by
+    :meth:`dexrl_ros.training.LearnerSession.add_episode` before anything is added."""
     key, hand = _text(msg, "key"), _text(msg, "hand")
     if not key:
         raise EpisodeSamplesError("key: empty")

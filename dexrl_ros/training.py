@@ -25,6 +25,7 @@ random state) plus the keys of the episodes used and the samples not yet iterate
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 import json
 from pathlib import Path
@@ -45,6 +46,50 @@ class CheckpointError(ValueError):
 
 class EpisodeConflict(ValueError):
     """An episode key used before arrives with other content (two hands under one name?)."""
+
+
+class IterationFailed(ValueError):
+    """The policy-iteration step an episode completed raised: the episode is not used and the
+    session is as it was before it (nothing of it was kept)."""
+
+
+#: an honest executor clips its actions to the learner's action bounds (GaussianPolicy.sample,
+#: .mean): a value beyond a bound by more than this fraction of the range is not one of its actions
+ACTION_TOLERANCE = 1e-6
+#: the task's states are normalised and clipped to the feature grid's box (dexrl_ros.sim.task.
+#: task_state: [0, 1]^3 = state_lower..state_upper); a state more than this many box widths outside
+#: it is no state of the task (its features are ~0 there: the row would be learned as noise)
+STATE_MARGIN = 1.0
+
+
+def check_ranges(config: dict, transitions: dict, what: str) -> None:
+    """Raise ValueError naming the field, the row and the value when an action (a, a_next) lies
+    outside the learner's action bounds (tolerance :data:`ACTION_TOLERANCE` of the range) or a
+    state (s, s_next) more than :data:`STATE_MARGIN` box widths outside the feature grid's box.
+    ``what`` names the data (``transitions of <key>``). Rewards are not bounded here: what a
+    reward can be depends on the hands' task settings (sim.yaml), which the learner does not read."""
+    for names, side, margin, why in ((("a", "a_next"), "action", ACTION_TOLERANCE,
+                                      "an executor clips its actions to them"),
+                                     (("s", "s_next"), "state", STATE_MARGIN,
+                                      "the task's states lie in that box")):
+        lo = np.asarray(config[f"{side}_lower"], dtype=float)
+        hi = np.asarray(config[f"{side}_upper"], dtype=float)
+        tol = margin * (hi - lo)
+        for name in names:
+            if name not in transitions or transitions[name] is None:
+                continue
+            x = np.asarray(transitions[name], dtype=float)
+            if x.size == 0:
+                continue
+            x = x.reshape(x.shape[0], -1)
+            bad = np.any((x < lo - tol) | (x > hi + tol), axis=1)
+            if bad.any():
+                i = int(np.argmax(bad))
+                bounds = f"the {side} bounds {lo.tolist()}..{hi.tolist()}"
+                if side == "state":
+                    bounds = f"{margin:g} box width(s) of the feature grid's box {lo.tolist()}..{hi.tolist()}"
+                raise ValueError(f"{what}: {name} row {i} = {x[i].tolist()} is outside {bounds} ({why}; "
+                                 f"{int(bad.sum())} such row(s))")
 
 
 REPS_SAMPLES = ("current", "all")
@@ -120,8 +165,13 @@ class LearnerSession:
                 raise ValueError(f"transitions of {key}: {k} has {x.shape[0] if x.ndim else 0} rows, r has {n}")
             if k != "terminal" and not np.all(np.isfinite(x.astype(float))):
                 raise ValueError(f"transitions of {key}: {k} has non-finite values")
+        check_ranges(self.pi.config, transitions, f"transitions of {key}")
+        current = self._current_mask(policy_ids, n) if n else np.zeros(0, dtype=bool)
+        iterates = not self.converged and self.pi.n_pending + int(current.sum()) >= self.samples_per_iteration
+        # an iteration that fails must not keep this episode's samples (every later iteration
+        # would fail on them): the state before the episode is kept until the iteration succeeded
+        before = (copy.deepcopy(self.pi), self.stale_samples) if iterates else None
         if n:
-            current = self._current_mask(policy_ids, n)
             cols = [np.asarray(transitions[k]) for k in TRANSITION_KEYS]
             if current.all():
                 self.pi.add_samples(*cols)
@@ -131,14 +181,22 @@ class LearnerSession:
                     self.pi.add_samples(*(c[current] for c in cols))
                 self.pi.add_samples(*(c[~current] for c in cols), improve=False)
                 self.stale_samples += int((~current).sum())
+        if iterates:
+            try:
+                with self.around_iterate():
+                    report, policy = self.pi.iterate()
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+                self.pi, self.stale_samples = before
+                raise IterationFailed(f"episode {key}: the policy-iteration step it completed failed "
+                                      f"({type(exc).__name__}: {exc}); the episode is not used and the learner "
+                                      f"is as before it (iteration {self.iteration}, "
+                                      f"{self.n_pending} samples pending)") from None
         self.consumed.append(key)
         self._consumed_set.add(key)
         if digest is not None:
             self.digests[key] = str(digest)
-        if self.converged or self.pi.n_pending < self.samples_per_iteration:
+        if not iterates:
             return []
-        with self.around_iterate():
-            report, policy = self.pi.iterate()
         self._name_policy(policy)
         report["policy_id"] = policy.policy_id
         report["episodes"] = len(self.consumed)
@@ -200,6 +258,13 @@ class LearnerSession:
             self.around_iterate = contextlib.nullcontext
             self.skipped = 0
             self._name_policy(self.pi.policy)
+            b = self.pi._batch
+            try:  # a checkpoint of a learner that took out-of-range rows would fail every iteration
+                check_ranges(self.pi.config, {k: b[k] for k in ("s", "a", "s_next", "a_next")},
+                             "its pending AC-REPS batch")
+            except ValueError as exc:
+                raise CheckpointError(f"{path}: {exc}: written before episodes were checked; every "
+                                      "iteration would fail on it") from None
         except CheckpointError:
             raise
         except Exception as exc:

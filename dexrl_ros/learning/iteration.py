@@ -125,17 +125,19 @@ class PolicyIteration:
             raise ValueError("samples: no new samples since the last iterate(); call add_samples first")
         cfg = self.config
         t0 = time.perf_counter()
+        # nothing is changed until both steps have succeeded: an iteration that raises (e.g. a
+        # policy that fails validation) leaves this object as it was (the learner's rollback)
         theta, lam = self.accumulator.solve(cfg["regularisation"], cfg["lambda_fixed"],
                                             cfg["lambda_log10_bounds"], cfg["lambda_grid"])
-        if cfg["lambda_heldout"] == "newest":
-            # the next search is held out on the next batch only (drawn from the new policy)
-            self.accumulator.fold_test_into_train()
-        self.theta_q = theta
         it = self.iteration + 1
         b = self._batch
         policy, kl, eta = self.improvement.improve(self.q_features, theta, b["s"], b["a"],
                                                    (cfg["action_lower"], cfg["action_upper"]), it,
                                                    cfg["chunk_size"])
+        if cfg["lambda_heldout"] == "newest":
+            # the next search is held out on the next batch only (drawn from the new policy)
+            self.accumulator.fold_test_into_train()
+        self.theta_q = theta
         trace = policy.trace_sigma()
         self.iteration = it
         self.policy = policy

@@ -19,8 +19,10 @@ late or restarts receives each collector's recent history and skips the keys it 
 cap is reached; the launcher then shuts the graph down.
 
 ``offline_bags`` (paths of bags or run folders) are learned from at start, before live episodes.
-A malformed samples message (sizes, dimensions, non-finite values, too large) is rejected with a
-logged reason naming the field; the learner goes on.
+A malformed samples message (sizes, dimensions, non-finite values, actions outside the learner's
+bounds, states far outside its feature grid, too large) is rejected with a logged reason naming
+the field (and the row and value); nothing of it is added and the learner goes on. An iteration
+that fails keeps nothing of the episode that completed its batch (logged as not used).
 """
 
 import sys
@@ -134,9 +136,7 @@ class Learner(common.DexrlNode):
         try:
             ep = fleet_io.from_bytes(data, self.params["max_episode_bytes"])
         except fleet.EpisodeSamplesError as exc:
-            self.rejected += 1
-            if self.rejected <= 20 or self.rejected % 100 == 0:  # every reason named, a flood bounded
-                self.get_logger().error(f"rejected an episode samples message ({self.rejected} so far): {exc}")
+            self._reject(f"rejected an episode samples message ({self.rejected + 1} so far): {exc}")
             return
         stale0, iteration = self.session.stale_samples, self.session.iteration
         if self._add(ep.key, ep.transitions, ep.policy_ids, fleet.digest(ep.transitions, ep.policy_ids)):
@@ -159,9 +159,9 @@ class Learner(common.DexrlNode):
         before = len(self.session.consumed)
         try:
             done = self.session.add_episode(key, trans, policy_ids, digest)
-        except ValueError as exc:  # non-finite values, wrong shapes, a key conflict: this episode only
-            self.rejected += 1
-            self.get_logger().error(f"episode {key} not used: {exc}")
+        except ValueError as exc:  # values out of range, wrong shapes, a key conflict, a failed
+            # iteration (rolled back): this episode only, nothing of it was added
+            self._reject(f"episode {key} not used: {exc}")
             return False
         added = len(self.session.consumed) > before
         self.unsaved = self.unsaved or added
@@ -172,6 +172,11 @@ class Learner(common.DexrlNode):
             report["time_s"] = time.perf_counter() - t0
             self._progress(report)
         return added
+
+    def _reject(self, text):
+        self.rejected += 1
+        if self.rejected <= 20 or self.rejected % 100 == 0:  # every reason named, a flood bounded
+            self.get_logger().error(text)
 
     def _progress(self, r):
         m = LearnerProgress(iteration=r["iteration"], samples=r["n_samples"], average_reward=r["average_reward"],

@@ -24,8 +24,8 @@ from test_learn import SMALL  # noqa: E402
 
 def _episode(n=5, key="hand1/run/episode_000001", pids=None, seed=0):
     rng = np.random.default_rng(seed)
-    t = {"s": rng.random((n, 3)), "a": rng.normal(size=(n, 2)) * 0.05, "r": -rng.random(n),
-         "s_next": rng.random((n, 3)), "a_next": rng.normal(size=(n, 2)) * 0.05,
+    t = {"s": rng.random((n, 3)), "a": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1), "r": -rng.random(n),
+         "s_next": rng.random((n, 3)), "a_next": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1),
          "terminal": np.arange(n) == n - 1}
     pids = np.array(pids if pids is not None else ["run/it0"] * n, dtype=object)
     return fleet.FleetEpisode(key, key.split("/")[0], 1, t, pids, n + 1, float(t["r"].sum()), 1, "over_pressure",
@@ -293,3 +293,79 @@ def test_blas_threads_are_set_at_run_time_and_restored():
     with around():
         assert set(blas.get_threads()) == {1}
     assert blas.get_threads() == before
+
+
+# -- learner: values outside what an honest hand sends are refused before anything is added ------
+@pytest.mark.parametrize("field, value, text", [
+    ("a", 1e200, "a row 3 = [1e+200"),          # made every later iteration raise (sigma not finite)
+    ("a", 1000.0, "a row 3 = [1000.0"),         # was learned from silently: tr(Sigma) 6e4
+    ("a", -0.2, "outside the action bounds [-0.1, -0.1]..[0.1, 0.1]"),
+    ("a_next", 5.0, "a_next row 3 = [5.0"),
+    ("s", 1e6, "s row 3 = [1000000.0"),
+    ("s_next", -1.5, "s_next row 3 = [-1.5"),
+])
+def test_out_of_range_episode_is_refused_naming_field_row_value(field, value, text):
+    s = training.LearnerSession(_cfg(), 40, "run")
+    good = _episode(30, "hand1/e/episode_000001", seed=1)
+    s.add_episode(good.key, good.transitions, good.policy_ids)
+    bad = _episode(15, "hand1/e/episode_000002", seed=2)
+    bad.transitions[field][3, 0] = value
+    ep = fleet_io.from_bytes(serialize_message(_msg(bad)), 10**6)  # the wire's decode lets it through
+    n = s.pi.n_samples
+    with pytest.raises(ValueError) as exc:
+        s.add_episode(ep.key, ep.transitions, ep.policy_ids)
+    assert text in str(exc.value) and "hand1/e/episode_000002" in str(exc.value)
+    assert s.pi.n_samples == n and not s.is_used(ep.key) and s.iteration == 0
+    for i in range(3, 6):  # the learner goes on: later episodes iterate
+        e = _episode(30, f"hand2/e/episode_{i:06d}", pids=[s.policy.policy_id] * 30, seed=i)
+        s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert s.iteration == 2 and np.isfinite(s.policy.trace_sigma()) and s.policy.trace_sigma() < 0.1
+
+
+def test_actions_on_the_bounds_are_accepted():
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    e = _episode(10, "hand1/e/episode_000001")
+    e.transitions["a"][:, :] = 0.1 + 1e-12  # clipped by the executor, a rounding beyond
+    e.transitions["a_next"][:, :] = -0.1
+    e.transitions["s"][:, :] = 1.0
+    s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert s.is_used(e.key)
+
+
+def test_a_failed_iteration_keeps_nothing_of_its_episode(monkeypatch):
+    eps = [_episode(30, f"hand1/e/episode_{i:06d}", seed=i) for i in range(1, 6)]
+    ref = training.LearnerSession(_cfg(), 40, "run")
+    for e in eps[:1] + eps[2:]:
+        ref.add_episode(e.key, e.transitions, e.policy_ids)
+    s = training.LearnerSession(_cfg(), 40, "run")
+    s.add_episode(eps[0].key, eps[0].transitions, eps[0].policy_ids)
+    real, calls = type(s.pi).iterate, []
+
+    def failing(pi):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("sigma: contains NaN or infinite values")
+        return real(pi)
+
+    monkeypatch.setattr(type(s.pi), "iterate", failing)
+    n, pending = s.pi.n_samples, s.n_pending
+    with pytest.raises(training.IterationFailed, match="episode hand1/e/episode_000002: the policy-iteration step "
+                       "it completed failed .*sigma: contains NaN.* not used"):
+        s.add_episode(eps[1].key, eps[1].transitions, eps[1].policy_ids)
+    assert (s.pi.n_samples, s.n_pending, s.iteration, s.consumed) == (n, pending, 0, [eps[0].key])
+    for e in eps[2:]:  # not wedged: the next batch iterates, exactly as without that episode
+        s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert s.iteration == ref.iteration >= 1 and s.consumed == ref.consumed and len(calls) == 1 + s.iteration
+    np.testing.assert_array_equal(s.policy.theta_mu, ref.policy.theta_mu)
+
+
+def test_a_checkpoint_holding_out_of_range_rows_is_refused(tmp_path, monkeypatch):
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    bad = _episode(10, "hand1/e/episode_000001")
+    bad.transitions["a"][4, 1] = 1e200
+    monkeypatch.setattr(training, "check_ranges", lambda *a: None)  # a learner before the check
+    s.add_episode(bad.key, bad.transitions, bad.policy_ids)
+    s.save(tmp_path / "ck.npz")
+    monkeypatch.undo()
+    with pytest.raises(training.CheckpointError, match=r"ck.npz: its pending AC-REPS batch: a row 4 = \[.*1e\+200\]"):
+        training.LearnerSession.load(tmp_path / "ck.npz")
