@@ -22,7 +22,8 @@ from fleet_run import small_learning  # noqa: E402
 def _ep(key="handx/run/episode_000001", n=20, seed=0):
     rng = np.random.default_rng(seed)
     t = {"s": rng.random((n, 3)), "a": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1), "r": -rng.random(n),
-         "s_next": rng.random((n, 3)), "a_next": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1), "terminal": np.zeros(n, bool)}
+         "s_next": rng.random((n, 3)), "a_next": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1),
+         "terminal": np.zeros(n, bool)}
     return fleet.FleetEpisode(key, key.split("/")[0], 1, t, np.array(["run/it0"] * n, dtype=object), n + 1)
 
 
