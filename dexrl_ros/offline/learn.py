@@ -14,7 +14,10 @@ A fleet's learner gets its episodes over DDS from several hands, in the order th
 checkpoint lists the episode keys in the order it used them. ``--order CHECKPOINT`` replays that
 order over the bags of all hosts (``--bags host1/bags host2/bags ...``): the episodes are matched
 by the fleet key each bag carries, checked against the content digest the learner recorded, and
-learned with the learner's run id and ``reps_samples`` rule -- giving the live learner's policy.
+learned with the learner's run id, ``reps_samples`` rule, ``samples_per_iteration`` and learner
+settings (seed and iteration cap included), all taken from the checkpoint -- giving the live
+learner's policy. A flag that would replay with another value than the checkpoint's is refused
+(exit 2), naming the flag, both values and the checkpoint.
 Without ``--order``, episodes are used in bag order with the run id ``offline``: samples of
 other runs count as drawn from the current policy, as in plain batch learning from a data set.
 """
@@ -32,10 +35,13 @@ def register(subparsers, guard=lambda f: f):
     p.add_argument("--bags", nargs="+", required=True, metavar="PATH",
                    help="episode bags, run folders, .mcap or .db3 files (MCAP or sqlite3 storage)")
     p.add_argument("--config", default=None, help="learning.yaml (default: the package's config/learning.yaml)")
-    p.add_argument("--section", default="stabilisation", help="section of learning.yaml (default stabilisation)")
-    p.add_argument("--samples-per-iteration", type=int, default=0, help="0: the section's value")
-    p.add_argument("--max-iterations", type=int, default=0, help="iteration cap (0: the section's max_iterations)")
-    p.add_argument("--seed", type=int, default=0, help="learner seed (as the learner node's 'seed')")
+    p.add_argument("--section", default=None, help="section of learning.yaml (default stabilisation)")
+    p.add_argument("--samples-per-iteration", type=int, default=0,
+                   help="0: the section's value (with --order: the checkpoint's)")
+    p.add_argument("--max-iterations", type=int, default=0,
+                   help="iteration cap (0: the section's max_iterations; with --order: the checkpoint's)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="learner seed (as the learner node's 'seed'; default 0, with --order the checkpoint's)")
     p.add_argument("--run-id", default=None, help="prefix of the policy ids (default: offline, or the run id "
                    "of the --order checkpoint)")
     p.add_argument("--order", default=None, metavar="CHECKPOINT",
@@ -85,15 +91,6 @@ def _learn(args, around_iterate):
     if args.samples_per_iteration < 0 or args.max_iterations < 0:
         print("error: --samples-per-iteration and --max-iterations must be >= 0", file=sys.stderr)
         return 2
-    try:
-        cfg, spi, _ = training.learner_settings(args.config, args.section)
-    except (ValueError, OSError) as exc:
-        print(f"error: learning config: {exc}", file=sys.stderr)
-        return 2
-    cfg = dict(cfg, seed=args.seed)
-    if args.max_iterations:
-        cfg["max_iterations"] = args.max_iterations
-    spi = args.samples_per_iteration or spi
     run_id, reps, order, digests = args.run_id or "offline", args.reps_samples or "current", None, {}
     if args.order:
         try:
@@ -102,7 +99,21 @@ def _learn(args, around_iterate):
             print(f"error: --order: {exc}", file=sys.stderr)
             return 2
         order, digests = list(ck.consumed), ck.digests
-        run_id, reps = args.run_id or ck.run_id, args.reps_samples or ck.reps_samples
+        try:
+            cfg, spi, run_id, reps = replay_settings(args, ck)
+        except ValueError as exc:
+            print(f"error: --order {args.order}: {exc}", file=sys.stderr)
+            return 2
+    else:
+        try:
+            cfg, spi, _ = training.learner_settings(args.config, args.section or "stabilisation")
+        except (ValueError, OSError) as exc:
+            print(f"error: learning config: {exc}", file=sys.stderr)
+            return 2
+        cfg = dict(cfg, seed=args.seed or 0)
+        if args.max_iterations:
+            cfg["max_iterations"] = args.max_iterations
+        spi = args.samples_per_iteration or spi
     session = training.LearnerSession(cfg, spi, run_id, reps)
     session.around_iterate = around_iterate
     report = Report()
@@ -155,6 +166,47 @@ def _learn(args, around_iterate):
     if args.publish:
         return _publish(pol, args.publish_wait)
     return 0
+
+
+def replay_settings(args, ck):
+    """(learner config, samples_per_iteration, run id, reps_samples) for replaying the checkpoint
+    session ``ck``: the checkpoint's values. A flag given with another value raises ValueError
+    naming the flag and both values (replaying with it would not give the live policy)."""
+    import json
+
+    from dexrl_ros import training
+    from dexrl_ros.learning.config import learner_config
+
+    cfg = json.loads(json.dumps(ck.pi.config))
+    differ = []
+
+    def flag(name, given, have, what):
+        if given is not None and given != have:
+            differ.append(f"{name} {given!r} differs from the checkpoint's {what} {have!r}")
+
+    flag("--samples-per-iteration", args.samples_per_iteration or None, ck.samples_per_iteration,
+         "samples_per_iteration")
+    flag("--seed", args.seed, cfg["seed"], "seed")
+    flag("--max-iterations", args.max_iterations or None, cfg["max_iterations"], "max_iterations")
+    flag("--run-id", args.run_id, ck.run_id, "run id")
+    flag("--reps-samples", args.reps_samples, ck.reps_samples, "reps_samples")
+    if args.config is not None or args.section is not None:  # the rest of the learner settings
+        section = args.section or "stabilisation"
+        try:
+            sec, _, _ = training.learner_settings(args.config, section)
+            mine = json.loads(json.dumps(learner_config(dict(sec, seed=cfg["seed"],
+                                                             max_iterations=cfg["max_iterations"]))))
+        except (ValueError, OSError) as exc:
+            raise ValueError(f"learning config: {exc}") from None
+        names = " ".join(f"{k} {v}" for k, v in (("--config", args.config), ("--section", args.section)) if v)
+        for k in sorted(set(mine) | set(cfg)):
+            if mine.get(k) != cfg.get(k):
+                differ.append(f"{names}: learner setting {k} {mine.get(k)!r} differs from the checkpoint's "
+                              f"{cfg.get(k)!r}")
+    if differ:
+        raise ValueError("; ".join(differ) + " (the replay would not give the live policy: leave the flag out "
+                         "to use the checkpoint's value)")
+    return cfg, ck.samples_per_iteration, ck.run_id, ck.reps_samples
 
 
 def _in_order(episodes, order, digests):

@@ -369,3 +369,50 @@ def test_a_checkpoint_holding_out_of_range_rows_is_refused(tmp_path, monkeypatch
     monkeypatch.undo()
     with pytest.raises(training.CheckpointError, match=r"ck.npz: its pending AC-REPS batch: a row 4 = \[.*1e\+200\]"):
         training.LearnerSession.load(tmp_path / "ck.npz")
+
+
+def _live_checkpoint(tmp_path, spi, **cfg_over):
+    """Bags of two hands and the checkpoint of a 'live' learner that used them interleaved, with
+    samples_per_iteration ``spi`` (a node parameter, not the section's 40) and learner settings
+    ``cfg_over`` (e.g. its seed)."""
+    keys = _two_hand_bags(tmp_path)
+    cfg = tmp_path / "learning.yaml"
+    cfg.write_text(SMALL)
+    order = [keys[3], keys[0], keys[4], keys[1], keys[2]]
+    live = training.LearnerSession(dict(_cfg(), **cfg_over), spi, "run")
+    by_key = {k: (tr, t) for k, tr, t in list(training.bag_episodes(tmp_path / "hand1"))
+              + list(training.bag_episodes(tmp_path / "hand2"))}
+    for k in order:
+        tr, t = by_key[k]
+        live.add_episode(k, tr, t.policy_ids, fleet.digest(tr, t.policy_ids))
+    live.save(tmp_path / "live.npz")
+    return live, cfg
+
+
+def test_order_replays_with_the_checkpoints_samples_per_iteration_and_settings(tmp_path, capsys):
+    live, cfg = _live_checkpoint(tmp_path, 25, seed=7, max_iterations=3)
+    assert live.iteration >= 1
+    code = dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+                  "--order", str(tmp_path / "live.npz"), "--checkpoint", str(tmp_path / "off.npz")])
+    assert code == 0, capsys.readouterr().err
+    off = training.LearnerSession.load(tmp_path / "off.npz")
+    assert off.samples_per_iteration == 25 and off.iteration == live.iteration and off.pi.config == live.pi.config
+    np.testing.assert_allclose(off.policy.theta_mu, live.policy.theta_mu, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("flags, text", [
+    (["--samples-per-iteration", "40"], "--samples-per-iteration 40 differs from the checkpoint's "
+     "samples_per_iteration 25"),
+    (["--seed", "0"], "--seed 0 differs from the checkpoint's seed 7"),
+    (["--max-iterations", "9"], "--max-iterations 9 differs from the checkpoint's max_iterations 3"),
+    (["--run-id", "other"], "--run-id 'other' differs from the checkpoint's run id 'run'"),
+    (["--reps-samples", "all"], "--reps-samples 'all' differs from the checkpoint's reps_samples 'current'"),
+    (["--section", "stabilisation"], "learner setting gamma 0.7 differs from the checkpoint's 0.5"),
+])
+def test_order_refuses_flags_that_differ_from_the_checkpoint(tmp_path, capsys, flags, text):
+    live, cfg = _live_checkpoint(tmp_path, 25, seed=7, max_iterations=3, gamma=0.5)
+    code = dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+                  "--order", str(tmp_path / "live.npz"), "--checkpoint", str(tmp_path / "off.npz")] + flags)
+    err = capsys.readouterr().err
+    assert code == 2 and text in err and f"--order {tmp_path / 'live.npz'}" in err, err
+    assert not (tmp_path / "off.npz").exists()
