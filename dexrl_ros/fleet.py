@@ -34,6 +34,9 @@ MAX_TEXT = 512
 MAX_POLICY_RUNS = 10_000
 
 _HAND_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,62}$")
+#: episode keys: the hand's characters plus the separators of ``<hand>/<run>/<bag>`` and of a
+#: split bag's ``#episode=<id>`` -- no control characters, no commas (the learner's CSV files)
+_KEY_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_./#=-]*$")
 _POLICY_RE = re.compile(r"(?:^|/)it(\d+)$")
 
 #: fleet-wide topic names (absolute): the learner lives in the namespace /fleet
@@ -57,7 +60,10 @@ def hand_name(namespace: str, fallback: str | None = None) -> str:
     ``lab.hand1``); in the root namespace ``fallback`` or this host's name."""
     ns = (namespace or "/").strip("/")
     name = ns.replace("/", ".") if ns else (fallback or socket.gethostname() or "hand")
-    name = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:63]
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+    if len(name) > 63:  # cut, two long namespaces could give one name: refused instead
+        raise ValueError(f"hand name {name!r} (from namespace {namespace!r}): {len(name)} characters, at most 63; "
+                         "set the collector's 'hand' parameter or use a shorter namespace")
     check_hand(name)
     return name
 
@@ -68,9 +74,18 @@ def check_hand(name: str) -> str:
     return name
 
 
+def check_key(key: str) -> str:
+    """``key`` if it is a usable episode key: 1..MAX_TEXT characters of A-Z a-z 0-9 _ . - / # =,
+    not starting with one of . - / # =; else ValueError naming it (repr)."""
+    if not isinstance(key, str) or not key or len(key) > MAX_TEXT or not _KEY_RE.match(key):
+        raise ValueError(f"key {key!r}: 1..{MAX_TEXT} characters of A-Z a-z 0-9 _ . - / # = "
+                         "(not starting with . - / # =)")
+    return key
+
+
 def episode_key(hand: str, run: str, bag_name: str) -> str:
     """The fleet-unique key of one episode bag."""
-    return f"{check_hand(hand)}/{run}/{bag_name}"
+    return check_key(f"{check_hand(hand)}/{run}/{bag_name}")
 
 
 def policy_iteration(policy_id: str):
@@ -193,6 +208,10 @@ def decode(msg, state_dim=STATE_DIM, action_dim=ACTION_DIM, max_samples=MAX_SAMP
         check_hand(hand)
     except ValueError as exc:
         raise EpisodeSamplesError(f"hand: {exc}") from None
+    try:
+        check_key(key)
+    except ValueError as exc:
+        raise EpisodeSamplesError(str(exc)) from None
     if not key.startswith(hand + "/"):
         raise EpisodeSamplesError(f"key {key!r} does not start with its hand {hand!r}")
     n = int(msg.n)

@@ -116,13 +116,21 @@ def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
     remaps = [x for k, v in {**fleet.FLEET_REMAPS, **fleet.HAND_REMAPS}.items() for x in ("-r", f"{k}:={v}")]
     if graph.namespace:
         raise GraphError("a fleet's graph must not set graph.namespace (each hand gets its own)")
-    nodes = []
+    nodes, seen = [], {}
     for spec in graph.nodes:
         if spec.name == learner:
             ns = ["-r", f"__ns:={fleet.FLEET_NAMESPACE}"]
             nodes.append(dataclasses.replace(spec, ros_args=ns + list(spec.ros_args)))
-    for i, ns in enumerate(hand_namespaces(n, ns_tpl), start=1):
-        hand = fleet.hand_name(ns)
+    namespaces = hand_namespaces(n, ns_tpl)
+    for i, ns in enumerate(namespaces, start=1):
+        try:
+            hand = fleet.hand_name(ns)
+        except ValueError as exc:
+            raise GraphError(f"fleet.hand_namespace {ns_tpl!r}: hand {i}: {exc}") from None
+        if hand in seen:  # one name for two hands: their episode keys would collide at the learner
+            raise GraphError(f"fleet.hand_namespace {ns_tpl!r}: hands {seen[hand]} ({namespaces[seen[hand] - 1]}) "
+                             f"and {i} ({ns}) get the same hand name {hand!r}")
+        seen[hand] = i
         for spec in graph.nodes:
             if spec.name == learner:
                 continue

@@ -8,9 +8,11 @@ bag writing live in :mod:`dexrl_ros.bags.recorder` / :mod:`dexrl_ros.bags.writer
 
 An empty topic-name parameter disables recording of that topic (task_state cannot be disabled).
 
-Episodes to the learner: once an episode's bag is finished, its transitions -- rebuilt from that
-bag by :func:`dexrl_ros.training.bag_episodes`, exactly what ``dexrl learn`` reads offline -- go
-out as one dexrl_msgs/EpisodeSamples message on ``samples_topic`` (reliable, transient_local,
+Episodes to the learner: once an episode's bag is finished, its transitions -- built from the
+task states decoded while recording it (:func:`dexrl_ros.training.recorded_episodes`; the bag is
+read back with :func:`dexrl_ros.training.bag_episodes` only when a task state could not be
+decoded, or when republishing after a restart), the same transitions ``dexrl learn`` reads from
+the bag offline -- go out as one dexrl_msgs/EpisodeSamples message on ``samples_topic`` (reliable, transient_local,
 keep-last ``samples_history``; see :mod:`dexrl_ros.nodes.fleet_io`), keyed fleet-wide
 ``<hand>/<run>/<bag folder>`` (:mod:`dexrl_ros.fleet`). The learner reads no files. After a restart
 into an existing run folder the newest ``republish_on_start`` finished bags are published again,
@@ -112,6 +114,10 @@ class Collector(DexrlNode):
             self.hand = fleet.check_hand(self.p["hand"]) if self.p["hand"] else fleet.hand_name(self.get_namespace())
         except ValueError as exc:
             raise ParameterError(f"parameter 'hand': {exc}") from None
+        try:  # the learner refuses keys with other characters (fleet.decode): refuse them here, at start
+            fleet.check_key(f"{self.hand}/{run}/episode_000000")
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'run_name' {run!r}: episode keys would be unusable: {exc}") from None
         # the QoS each topic is subscribed with (= what the graph's publishers offer): recorded
         # in the bags as the topic's offered_qos_profiles
         qos = {topic: QOS_LATCHED if is_latched else (QOS_SAMPLES if topic == task_topic else QOS_STREAM)

@@ -94,3 +94,16 @@ def test_per_hand_values_may_use_the_hand_count():
     for bad in ("{__import__('os')}", "{n/2}", "{2000//0}", "{m}"):
         with pytest.raises(launcher.GraphError, match="fleet.per_hand value"):
             fleetlaunch._fmt(bad, 1, 2)
+
+
+def test_long_or_duplicate_hand_names_are_refused(monkeypatch):
+    graph = launcher.load_graph(FLEET, hands=1)
+    long_ns = "/" + "h" * 70 + "{i}"
+    with pytest.raises(launcher.GraphError, match=r"hand 1: hand name 'h{70}1' \(from namespace '/h{70}1'\): "
+                       "71 characters, at most 63"):
+        fleetlaunch.load_fleet(FLEET, {"fleet": {"graph": str(ROOT / "config" / "graph.yaml"), "hands": 2,
+                                                 "hand_namespace": long_ns}})
+    monkeypatch.setattr(fleetlaunch, "hand_namespaces", lambda n, tpl: ["/lab/a", "/lab.a"][:n])
+    with pytest.raises(launcher.GraphError, match=r"hands 1 \(/lab/a\) and 2 \(/lab.a\) get the same hand name "
+                       "'lab.a'"):
+        fleetlaunch.expand(graph, 2)
