@@ -8,7 +8,7 @@
     seed: 0
     checkpoint: bags/learner_checkpoint.npz
     resume: true
-    run_id: run
+    run_id: run                  # a fresh session names its policies run-<time+random>/it<k> (resume keeps the checkpoint's)
     offline_bags: [""]
     stop_when_converged: true
     policy_out: bags/policy.json

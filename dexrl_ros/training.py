@@ -9,11 +9,14 @@ bag path, or its episode id) and is used at most once, also across restarts.
 
 Which samples AC-REPS sees (``reps_samples``): ``current`` (default) -- not those drawn from
 another policy of this session: a transition whose policy id is one of this session's
-(``<run_id>/it<k>``) but not the one in force (a fleet's stragglers: episodes a hand finished
+(``<run_id>/it<k>``; a learner node's fresh session gets a run id of its own,
+:func:`unique_run_id`) but not the one in force (a fleet's stragglers: episodes a hand finished
 under the previous policy after the learner had iterated) joins LSTD's sums only and does not
 count towards ``samples_per_iteration``; AC-REPS's q (eq 2.19) is then the current policy.
-Transitions of unknown provenance -- no policy id, or one of another run (a data set learned
-offline, a bag recorded by other software) -- count as current, as before. ``all``: every new
+Policy ids of an earlier session made from the same configured run id (``<run_base>-<suffix>/it<k>``:
+a learner started afresh while the collectors' histories still hold its predecessor's episodes)
+are older policies too. Transitions of unknown provenance -- no policy id, or one of another run
+(a data set learned offline, a bag recorded by other software) -- count as current, as before. ``all``: every new
 sample counts.
 
 Checkpoints are written atomically after every iteration (a temporary file in the same folder,
@@ -28,6 +31,7 @@ import contextlib
 import copy
 import io
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +101,7 @@ REPS_SAMPLES = ("current", "all")
 
 class LearnerSession:
     def __init__(self, learner_cfg: dict, samples_per_iteration: int, run_id: str = "run",
-                 reps_samples: str = "current"):
+                 reps_samples: str = "current", run_base: str | None = None):
         if int(samples_per_iteration) < 1:
             raise ValueError(f"samples_per_iteration: must be >= 1, got {samples_per_iteration!r}")
         if reps_samples not in REPS_SAMPLES:
@@ -105,6 +109,9 @@ class LearnerSession:
         self.pi = PolicyIteration(learner_config(learner_cfg))
         self.samples_per_iteration = int(samples_per_iteration)
         self.run_id = str(run_id)
+        # the configured run id this one was made from (unique_run_id): policies of any session
+        # made from it are this learner's lineage (not of unknown provenance)
+        self.run_base = str(run_id if run_base is None else run_base)
         self.reps_samples = reps_samples
         self.consumed: list[str] = []  # episode keys, in order
         self._consumed_set: set[str] = set()
@@ -208,15 +215,23 @@ class LearnerSession:
         pids = np.asarray(policy_ids, dtype=object).ravel()
         if pids.size != n:
             raise ValueError(f"policy_ids: {pids.size} ids for {n} transitions")
-        cur, own = self.pi.policy.policy_id, f"{self.run_id}/it"
-        return np.array([p == cur or not str(p).startswith(own) for p in pids], dtype=bool)
+        cur, own = self.pi.policy.policy_id, self._lineage()
+        return np.array([p == cur or not own.match(str(p)) for p in pids], dtype=bool)
+
+    def _lineage(self):
+        """Policy ids of this learner's sessions: ``<run_id>/it<k>``, and ``<run_base>-<suffix>/it<k>``
+        of any session made from the same configured run id (an earlier learner started afresh;
+        a learner before unique run ids named its policies ``<run_base>/it<k>``: unknown here)."""
+        alts = [re.escape(self.run_id), re.escape(self.run_base) + "-[0-9a-z]+"]
+        return re.compile(f"^(?:{'|'.join(alts)})/it")
 
     # -- checkpoints ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
         d = self.pi.state_dict()
         d["format"] = _FORMAT
         d["session_json"] = json.dumps({"samples_per_iteration": self.samples_per_iteration,
-                                        "run_id": self.run_id, "consumed": self.consumed,
+                                        "run_id": self.run_id, "run_base": self.run_base,
+                                        "consumed": self.consumed,
                                         "reps_samples": self.reps_samples, "digests": self.digests,
                                         "stale_samples": self.stale_samples})
         return d
@@ -248,6 +263,7 @@ class LearnerSession:
             self.pi = PolicyIteration.from_state_dict(d)
             self.samples_per_iteration = int(meta["samples_per_iteration"])
             self.run_id = str(meta["run_id"])
+            self.run_base = str(meta.get("run_base", self.run_id))  # checkpoints before unique run ids
             self.consumed = list(meta["consumed"])
             self._consumed_set = set(self.consumed)
             self.reps_samples = str(meta.get("reps_samples", "all"))  # checkpoints before the fleet: all
@@ -270,6 +286,46 @@ class LearnerSession:
         except Exception as exc:
             raise CheckpointError(f"{path}: damaged checkpoint ({type(exc).__name__}: {exc})") from None
         return self
+
+
+def unique_run_id(base: str, now: float | None = None, token: bytes | None = None) -> str:
+    """``<base>-<time><random>``: the run id of a fresh learner session (e.g. ``run-tmb8k2q3f1c``:
+    seconds since the epoch in base 36, then 4 random hex digits). A learner started afresh under
+    the same configured ``run_id`` (resume:=false, checkpoint deleted) then names its policies
+    differently from the previous one's, whose episodes may still be in the collectors' histories:
+    they are not taken as drawn from the current policy. A resumed session keeps the run id of
+    its checkpoint."""
+    import os
+    import time
+
+    t = int(time.time() if now is None else now)
+    digits = "0123456789abcdefghijklmnopqrstuvwxyz"
+    stamp = ""
+    while True:
+        t, d = divmod(t, 36)
+        stamp = digits[d] + stamp
+        if not t:
+            break
+    return f"{base}-{stamp}{(os.urandom(2) if token is None else token).hex()}"
+
+
+def ignored_on_resume(session: "LearnerSession", learner_cfg: dict, samples_per_iteration: int, run_id: str,
+                      reps_samples: str) -> list:
+    """What a resumed ``session`` keeps from its checkpoint although it was configured otherwise
+    (its node's parameters / learning.yaml): one ``name given (checkpoint: value)`` per
+    difference. A checkpoint run id ``<run_id>-<suffix>`` (:func:`unique_run_id`) is no difference."""
+    out = []
+    if int(samples_per_iteration) != session.samples_per_iteration:
+        out.append(f"samples_per_iteration {int(samples_per_iteration)} (checkpoint: {session.samples_per_iteration})")
+    if reps_samples != session.reps_samples:
+        out.append(f"reps_samples {reps_samples!r} (checkpoint: {session.reps_samples!r})")
+    if run_id != session.run_id and not session.run_id.startswith(f"{run_id}-"):
+        out.append(f"run_id {run_id!r} (checkpoint: {session.run_id!r})")
+    mine, ck = json.loads(json.dumps(learner_config(learner_cfg))), session.pi.config
+    for k in sorted(set(mine) | set(ck)):
+        if mine.get(k) != ck.get(k):
+            out.append(f"{k} {mine.get(k)!r} (checkpoint: {ck.get(k)!r})")
+    return out
 
 
 def read_order(path) -> tuple[list, str]:

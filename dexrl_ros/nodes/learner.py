@@ -2,10 +2,12 @@
 
 Each finished episode arrives over DDS as one dexrl_msgs/EpisodeSamples message on
 ``samples_topic`` (``episode_samples``; ``/fleet/episode_samples`` in a fleet): its transitions
-(s, a, r, s', a'), rebuilt by the collector from the episode's bag with
-:func:`dexrl_ros.training.bag_episodes` -- the same code ``dexrl learn`` uses offline -- and the
-policy that chose each action. The learner reads no files of the hands. It adds each episode
-whole to a :class:`dexrl_ros.training.LearnerSession`, at most once per fleet-wide key
+(s, a, r, s', a') and the policy that chose each action, built by the collector from the task
+states it decoded while recording the episode's bag (:func:`dexrl_ros.training.recorded_episodes`;
+the bag is read back with :func:`dexrl_ros.training.bag_episodes` only when a task state could
+not be decoded) -- the same transitions ``dexrl learn`` reads from the bag offline. The learner
+reads no files of the hands. It adds each episode whole to a
+:class:`dexrl_ros.training.LearnerSession`, at most once per fleet-wide key
 (``<hand>/<run>/<bag>``), and whenever ``samples_per_iteration`` new samples drawn from the current
 policy are in (``reps_samples: current``; older samples go to LSTD only) it runs one
 policy-iteration step, publishes the new policy on ``policy`` (transient_local), the progress on
@@ -46,7 +48,8 @@ PARAMS = (
     Param("checkpoint", "bags/learner_checkpoint.npz", "Checkpoint file, written after every iteration.",
           read_only=True),
     Param("resume", True, "Resume from the checkpoint when it exists.", read_only=True),
-    Param("run_id", "run", "Prefix of the policy ids this learner publishes.", read_only=True),
+    Param("run_id", "run", "Prefix of the run id of a fresh session: <run_id>-<time+random suffix>, its policies "
+          "<run id>/it<k>; a resumed session keeps its checkpoint's run id.", read_only=True),
     Param("offline_bags", [""], "Bags or run folders to learn from at start ([''] : none).", read_only=True),
     Param("stop_when_converged", True, "Exit once converged (tr(Sigma) < tolerance or iteration cap)."),
     Param("policy_out", "", "If set, the newest policy is also written to this JSON file (atomically).",
@@ -89,9 +92,19 @@ class Learner(common.DexrlNode):
             except training.CheckpointError as exc:
                 raise common.ParameterError(f"cannot resume: {exc} (move it away or set resume:=false)") from None
             self.get_logger().info(f"resumed from {ckpt}: iteration {self.session.iteration}, "
-                                   f"{self.session.pi.n_samples} samples, {len(self.session.consumed)} episodes")
+                                   f"{self.session.pi.n_samples} samples, {len(self.session.consumed)} episodes, "
+                                   f"run id {self.session.run_id}")
+            ignored = training.ignored_on_resume(self.session, cfg, spi, p["run_id"], p["reps_samples"])
+            if ignored:
+                self.get_logger().warning(
+                    f"resumed from {ckpt}: these settings (parameters, {p['learning_config'] or 'learning.yaml'} "
+                    f"section {p['section']}) differ from the checkpoint's and are ignored: " + "; ".join(ignored)
+                    + " (resume:=false to start afresh with them)")
         else:
-            self.session = training.LearnerSession(cfg, spi, p["run_id"], p["reps_samples"])
+            # a run id of its own: policies of an earlier session under the same run_id (whose
+            # episodes may still be in the collectors' histories) are not this session's
+            self.session = training.LearnerSession(cfg, spi, training.unique_run_id(p["run_id"]), p["reps_samples"],
+                                                   run_base=p["run_id"])
         self.session.around_iterate = blas.setup(p["blas_threads"], p["iterate_threads"])
         self.ckpt = ckpt
         self.unsaved = False  # episodes added since the last checkpoint

@@ -114,7 +114,8 @@ def _learn(args, around_iterate):
         if args.max_iterations:
             cfg["max_iterations"] = args.max_iterations
         spi = args.samples_per_iteration or spi
-    session = training.LearnerSession(cfg, spi, run_id, reps)
+    # a replay's lineage of policy ids is the live learner's (which of its samples were stale)
+    session = training.LearnerSession(cfg, spi, run_id, reps, run_base=ck.run_base if args.order else None)
     session.around_iterate = around_iterate
     report = Report()
     episodes = samples = 0

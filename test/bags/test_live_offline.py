@@ -3,6 +3,7 @@ and `dexrl learn` on the collector's bags afterwards, with the same settings, en
 same policy parameters (to 1e-9)."""
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from rclpy.node import Node
 
 from dexrl_msgs.msg import EpisodeSummary, LearnerProgress, TaskState
 
+from dexrl_ros import training
 from dexrl_ros.nodes.common import QOS_EVENTS, QOS_SAMPLES
 
 HERE = Path(__file__).resolve().parent
@@ -86,14 +88,17 @@ def test_offline_learning_reproduces_live_learner(rclpy_context, ros_env, tmp_pa
         node.destroy_node()
     assert [p.iteration for p in progress] == [1, 2], l_out
     live = json.loads((tmp_path / "live_policy.json").read_text())
+    # a fresh learner's run id is its own ("same-<time+random>"): the offline run names it
+    run_id = training.read_order(tmp_path / "live.npz")[1]
+    assert re.fullmatch(r"same-[0-9a-z]+", run_id), run_id
     # a separate process, like the learner: both import the learning code from disk at (nearly)
     # the same time (the core is being edited by others while tests run)
     off = subprocess.run([str(exe / "dexrl"), "learn", "--bags", str(tmp_path / "live"), "--config", str(cfg),
-                          "--run-id", "same", "--checkpoint", str(tmp_path / "offline.npz"),
+                          "--run-id", run_id, "--checkpoint", str(tmp_path / "offline.npz"),
                           "--policy-out", str(tmp_path / "offline.json")],
                          env=ros_env, capture_output=True, text=True, timeout=120)
     assert off.returncode == 0, off.stderr
     offline = json.loads((tmp_path / "offline.json").read_text())
-    assert offline["policy_id"] == live["policy_id"] == "same/it2", (off.stdout, l_out)
+    assert offline["policy_id"] == live["policy_id"] == f"{run_id}/it2", (off.stdout, l_out)
     np.testing.assert_allclose(offline["theta_mu"], live["theta_mu"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(offline["sigma"], live["sigma"], rtol=0, atol=1e-9)

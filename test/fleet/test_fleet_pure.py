@@ -3,6 +3,7 @@ built), the collector's in-memory transitions = what offline learning reads back
 the learner's rule for stale samples (LSTD only), and `dexrl learn --order`."""
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -416,3 +417,61 @@ def test_order_refuses_flags_that_differ_from_the_checkpoint(tmp_path, capsys, f
     err = capsys.readouterr().err
     assert code == 2 and text in err and f"--order {tmp_path / 'live.npz'}" in err, err
     assert not (tmp_path / "off.npz").exists()
+
+
+def test_long_hand_names_are_refused_not_cut():
+    assert fleet.hand_name("/" + "h" * 63) == "h" * 63
+    with pytest.raises(ValueError, match=r"hand name 'h{64}' \(from namespace '/h{64}'\): 64 characters, at most 63"):
+        fleet.hand_name("/" + "h" * 64)  # cut to 63, '/hhh...h1' and '/hhh...h2' were one hand
+
+
+@pytest.mark.parametrize("key", ["hand1/run/ep,1", "hand1/run/ep\n1", "hand1/run/ep\x1b[2J", "hand1/run/ep 1",
+                                 "hand1/run/é"])
+def test_keys_with_commas_or_control_characters_are_refused(key):
+    m = _msg(_episode(5))
+    m.key = key
+    with pytest.raises(fleet.EpisodeSamplesError, match=f"key {re.escape(repr(key))}: 1..512 characters of"):
+        fleet.decode(deserialize_message(serialize_message(m), EpisodeSamples))
+    for ok in ("hand1/run/episode_000012_r1", "hand1/run/episode_000012#episode=3"):
+        m.key = ok
+        assert fleet.decode(m).key == ok
+
+
+# -- learner: a fresh session's run id is its own -------------------------------------------------
+def test_a_fresh_learner_does_not_take_an_earlier_learners_policies_for_its_own(tmp_path):
+    assert training.unique_run_id("run", now=1_765_000_000, token=b"\x4f\x2a") == "run-t6u2ps4f2a"
+    ids = {training.unique_run_id("run") for _ in range(50)}
+    assert len(ids) == 50 and all(re.fullmatch(r"run-[0-9a-z]{6}[0-9a-f]{4}", i) for i in ids)
+    # the earlier learner, and one started afresh (resume:=false) with the same run_id, as the node makes them
+    old = training.LearnerSession(_cfg(), 40, training.unique_run_id("run"), run_base="run")
+    new = training.LearnerSession(_cfg(), 40, training.unique_run_id("run"), run_base="run")
+    for s, seeds in ((old, (0, 1)), (new, (2, 3))):
+        for i in seeds:
+            e = _episode(20, f"hand1/episodes/episode_{i:06d}", seed=i)
+            s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert old.iteration == new.iteration == 1 and old.policy.policy_id != new.policy.policy_id
+    # an episode a hand drew under the old learner's it1, still in a collector's history: LSTD only
+    stale = _episode(20, "hand1/episodes/episode_000099", pids=[old.policy.policy_id] * 20, seed=99)
+    new.add_episode(stale.key, stale.transitions, stale.policy_ids)
+    assert new.stale_samples == 20 and new.n_pending == 0
+    mine = _episode(20, "hand1/episodes/episode_000100", pids=[new.policy.policy_id] * 20, seed=100)
+    new.add_episode(mine.key, mine.transitions, mine.policy_ids)
+    assert new.n_pending == 20 and new.stale_samples == 20
+    # another run's ids (a bag of other software, another run_id) are of unknown provenance: current
+    other = _episode(20, "hand1/episodes/episode_000101", pids=["lab7/it1"] * 20, seed=101)
+    new.add_episode(other.key, other.transitions, other.policy_ids)
+    assert new.iteration == 2 and new.stale_samples == 20
+    # the run id and its lineage are the checkpoint's on resume, and what dexrl learn --order replays with
+    new.save(tmp_path / "ck.npz")
+    back = training.LearnerSession.load(tmp_path / "ck.npz")
+    assert (back.run_id, back.run_base, back.policy.policy_id) == (new.run_id, "run", new.policy.policy_id)
+    assert training.read_order(tmp_path / "ck.npz")[1] == new.run_id
+
+
+def test_resume_names_the_settings_the_checkpoint_overrides():
+    s = training.LearnerSession(dict(_cfg(), seed=3), 40, "run-t1bigg4f2a")
+    assert training.ignored_on_resume(s, dict(_cfg(), seed=3), 40, "run", "current") == []
+    got = training.ignored_on_resume(s, dict(_cfg(), seed=5, gamma=0.9), 25, "other", "all")
+    assert got == ["samples_per_iteration 25 (checkpoint: 40)", "reps_samples 'all' (checkpoint: 'current')",
+                   "run_id 'other' (checkpoint: 'run-t1bigg4f2a')", "gamma 0.9 (checkpoint: 0.7)",
+                   "seed 5 (checkpoint: 3)"]

@@ -15,6 +15,7 @@ directory (no shared files), every part started with `dexrl launch config/fleet.
 """
 
 import json
+import re
 import time
 
 import numpy as np
@@ -64,7 +65,7 @@ def test_two_hand_hosts_and_a_learner_host_learn_three_iterations(lab, env, tmp_
     # offline = live, in the learner's order, from the hosts' own bags
     live = json.loads((run.learner_host.workdir / "policy.json").read_text())
     off, _ = run.offline_policy(tmp_path / "offline_policy.json")
-    assert off["policy_id"] == live["policy_id"] == "run/it3"
+    assert off["policy_id"] == live["policy_id"] and re.fullmatch(r"run-[0-9a-z]+/it3", live["policy_id"]), live
     for k in ("theta_mu", "sigma"):
         assert np.max(np.abs(np.array(off[k]) - np.array(live[k]))) <= 1e-9, k
 
