@@ -15,7 +15,8 @@
     progress_csv: bags/progress.csv
     episodes_csv: ""             # one CSV line per episode used (key, hand, samples, current ones) ("" = off)
     samples_topic: episode_samples  # EpisodeSamples from the collectors (a fleet: /fleet/episode_samples)
-    samples_history: 5000        # reader depth: the histories of all hands at once on a (re)start
+    samples_history: 0           # reader depth: the histories of all hands at once on a (re)start; 0 = 5000,
+                                 # in a fleet launch hands x the collectors' samples_history (at most 100000)
     max_episode_bytes: 16000000  # larger samples messages are rejected before decoding
     blas_threads: 1              # BLAS threads while adding episodes (more only spin between episodes)
     iterate_threads: 0           # BLAS threads for an iteration's solves (0 = one per core)

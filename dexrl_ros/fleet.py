@@ -32,6 +32,13 @@ ACTION_DIM = 2
 MAX_SAMPLES = 100_000
 MAX_TEXT = 512
 MAX_POLICY_RUNS = 10_000
+#: the learner's EpisodeSamples reader depth (episodes): its default (samples_history 0), and the
+#: most a fleet launch sets by itself (hands x the collectors' writer histories). One 100-step
+#: episode is ~9.1 kB serialised (n x 11 float64 + strings): 5000 ~ 46 MB, 100 000 ~ 0.9 GB when full
+DEFAULT_LEARNER_HISTORY = 5000
+MAX_LEARNER_HISTORY = 100_000
+#: the collector's writer history (its samples_history parameter's default)
+DEFAULT_COLLECTOR_HISTORY = 1000
 
 _HAND_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,62}$")
 #: episode keys: the hand's characters plus the separators of ``<hand>/<run>/<bag>`` and of a

@@ -26,7 +26,10 @@ from __future__ import annotations
 import ast
 import dataclasses
 import re
+import sys
 from pathlib import Path
+
+import yaml
 
 from dexrl_ros import fleet, graphfile
 from dexrl_ros.graphfile import GraphError
@@ -110,8 +113,60 @@ def hand_namespaces(n, ns_tpl="/hand{i}"):
     return [ns_tpl.replace("{i}", str(i)) for i in range(1, n + 1)]
 
 
-def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
-    """The fleet Graph: the learner once in /fleet, every other node once per hand."""
+def param_value(spec, name):
+    """The value node ``spec`` gets for ROS parameter ``name`` as written in the graph: the last
+    ``-p name:=value`` of its ros_args, else its params file's (any section), else None."""
+    for i in range(len(spec.ros_args) - 1, 0, -1):
+        if spec.ros_args[i - 1] == "-p" and str(spec.ros_args[i]).startswith(f"{name}:="):
+            return yaml.safe_load(str(spec.ros_args[i]).split(":=", 1)[1])
+    if spec.params_file is not None and Path(spec.params_file).is_file():
+        data = yaml.safe_load(Path(spec.params_file).read_text()) or {}
+        for section in data.values() if isinstance(data, dict) else ():
+            params = (section or {}).get("ros__parameters") if isinstance(section, dict) else None
+            if isinstance(params, dict) and name in params:
+                return params[name]
+    return None
+
+
+def _history(v, what):
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise GraphError(f"{what}: samples_history must be an integer >= 0, got {v!r}")
+    return v
+
+
+def learner_history(learner_spec, collector_specs, warn=None):
+    """(ros_args to add to the learner, warning or None): the learner's samples reader must hold
+    the writer histories of all hands at once (a restarted learner catching up with every hand;
+    beyond its depth, acknowledged episodes are dropped without a trace). Unless the graph sets the
+    learner's samples_history (nonzero), it becomes the sum of the collectors' histories, at least
+    fleet.DEFAULT_LEARNER_HISTORY and at most fleet.MAX_LEARNER_HISTORY; a set value smaller than
+    that sum is kept, with a warning naming both numbers."""
+    need = sum(_history(param_value(c, "samples_history") or fleet.DEFAULT_COLLECTOR_HISTORY, c.name)
+               for c in collector_specs)
+    have = _history(param_value(learner_spec, "samples_history") or 0, learner_spec.name)
+    if have:
+        if have < need:
+            return [], (f"the learner's samples_history {have} is smaller than the {len(collector_specs)} hands' "
+                        f"collector histories together ({need} episodes): a restarted learner catching up with "
+                        f"all of them may drop episodes; set it to {need} or more (~9.1 kB per 100-step episode)")
+        return [], None
+    depth = min(max(need, fleet.DEFAULT_LEARNER_HISTORY), fleet.MAX_LEARNER_HISTORY)
+    note = None
+    if depth < need:
+        note = (f"the {len(collector_specs)} hands' collector histories together hold {need} episodes, more than "
+                f"the learner's samples_history is set to by itself ({fleet.MAX_LEARNER_HISTORY}, ~0.9 GB at 100 "
+                "steps): lower the collectors' samples_history or set the learner's explicitly")
+    return ["-p", f"samples_history:={depth}"], note
+
+
+def _stderr(text):
+    print(f"dexrl launch: warning: {text}", file=sys.stderr)
+
+
+def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None, warn=_stderr):
+    """The fleet Graph: the learner once in /fleet, every other node once per hand. The learner's
+    samples_history is set from the hands' collector histories (:func:`learner_history`); a
+    warning goes to ``warn``."""
     per_hand = per_hand or {}
     remaps = [x for k, v in {**fleet.FLEET_REMAPS, **fleet.HAND_REMAPS}.items() for x in ("-r", f"{k}:={v}")]
     if graph.namespace:
@@ -137,6 +192,15 @@ def expand(graph, n, learner="learner", ns_tpl="/hand{i}", per_hand=None):
             params = [x for k, v in (per_hand.get(spec.name) or {}).items() for x in ("-p", f"{k}:={_fmt(v, i, n)}")]
             nodes.append(dataclasses.replace(spec, name=f"{hand}/{spec.name}",
                                              ros_args=["-r", f"__ns:={ns}"] + remaps + list(spec.ros_args) + params))
+    learners = [i for i, s in enumerate(nodes) if s.name == learner]
+    collectors = [s for s in nodes if s.executable == "sample_collector"]
+    if learners and collectors:
+        extra, note = learner_history(nodes[learners[0]], collectors)
+        if extra:
+            nodes[learners[0]] = dataclasses.replace(nodes[learners[0]], ros_args=list(nodes[learners[0]].ros_args)
+                                                     + extra)
+        if note and warn is not None:
+            warn(note)
     return dataclasses.replace(graph, nodes=nodes)
 
 

@@ -2,11 +2,13 @@
 EpisodeSamples message built from / read into a :class:`dexrl_ros.fleet.FleetEpisode`.
 
 QoS of ``episode_samples`` (``/fleet/episode_samples`` in a fleet): reliable, TRANSIENT_LOCAL,
-KEEP_LAST. The collector's writer keeps its newest ``samples_history`` episodes (about 10 kB each
-at 100 steps: 1000 episodes ~ 10 MB per hand), so a learner that starts late, restarts after a
+KEEP_LAST. The collector's writer keeps its newest ``samples_history`` episodes (about 9.1 kB each
+at 100 steps: 1000 episodes ~ 9 MB per hand), so a learner that starts late, restarts after a
 crash, or comes back after a partition first receives what it missed -- as far back as that
-history reaches; older episodes are in the hand's bags. The learner's reader is deeper (it
-receives the histories of all hands at once when it matches them). KEEP_LAST never blocks a
+history reaches; older episodes are in the hand's bags. The learner's reader must be as deep as
+the histories of all hands together (it receives them at once when it matches them; beyond its
+depth episodes are dropped silently): a fleet launch sets it so (dexrl_ros.fleetlaunch.
+learner_history), and warns when a value set by hand is smaller. KEEP_LAST never blocks a
 collector on a dead learner (KEEP_ALL would, until DDS declares the reader gone).
 """
 

@@ -59,8 +59,10 @@ PARAMS = (
           "from the current policy, iteration) is appended to this file.", read_only=True),
     Param("samples_topic", "episode_samples", "Finished episodes' transitions (dexrl_msgs/EpisodeSamples) from "
           "the collectors.", read_only=True),
-    Param("samples_history", 5000, "Depth of the samples reader (transient_local keep-last): room for the "
-          "histories of all hands at once when the learner (re)starts.", 1, 1_000_000, read_only=True),
+    Param("samples_history", 0, "Depth of the samples reader (transient_local keep-last): room for the "
+          "histories of all hands at once when the learner (re)starts (~9.1 kB per 100-step episode); 0: "
+          f"{fleet.DEFAULT_LEARNER_HISTORY}, and in a fleet launch hands x the collectors' samples_history "
+          f"(at most {fleet.MAX_LEARNER_HISTORY}).", 0, 1_000_000, read_only=True),
     Param("max_episode_bytes", 16_000_000, "Samples messages larger than this are rejected before decoding.",
           1000, 2**31 - 1, read_only=True),
     Param("blas_threads", 1, "BLAS threads while episodes are added (more only spin: docs/graph.md 'Fleet'); "
@@ -116,7 +118,8 @@ class Learner(common.DexrlNode):
         for path in [x for x in p["offline_bags"] if x]:
             self._learn_offline(path)
         self.sub = self.create_subscription(EpisodeSamples, p["samples_topic"], self._on_samples,
-                                            fleet_io.samples_qos(p["samples_history"]), raw=True)
+                                            fleet_io.samples_qos(p["samples_history"] or fleet.DEFAULT_LEARNER_HISTORY),
+                                            raw=True)
         self.get_logger().info(
             f"learner up: {self.session.samples_per_iteration} samples per iteration, "
             f"iteration {self.session.iteration}, checkpoint {ckpt}, episodes from {self.sub.topic_name}"

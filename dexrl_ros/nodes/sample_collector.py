@@ -63,7 +63,8 @@ PARAMS = (
           read_only=True),
     Param("hand", "", "This hand's name in the fleet (unique; part of every episode key); empty: the node's "
           "namespace without the leading slash, or the host name in the root namespace.", read_only=True),
-    Param("samples_history", 1000, "Episodes the samples writer keeps for late or restarted learners "
+    Param("samples_history", fleet.DEFAULT_COLLECTOR_HISTORY, "Episodes the samples writer keeps for late or "
+          "restarted learners "
           "(transient_local keep-last depth; ~10 kB each at 100 steps).", low=1, high=100_000, read_only=True),
     Param("republish_on_start", 100, "After a restart into an existing run folder, publish the samples of its "
           "newest N finished bags again (0: none).", low=0, high=100_000, read_only=True),

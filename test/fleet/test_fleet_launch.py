@@ -107,3 +107,38 @@ def test_long_or_duplicate_hand_names_are_refused(monkeypatch):
     with pytest.raises(launcher.GraphError, match=r"hands 1 \(/lab/a\) and 2 \(/lab.a\) get the same hand name "
                        "'lab.a'"):
         fleetlaunch.expand(graph, 2)
+
+
+def _history_of(g):
+    return [a for a in _args(g.spec("learner")) if a.startswith("samples_history:=")]
+
+
+def test_learner_reader_holds_every_hands_collector_history(tmp_path):
+    # config/learner.yaml leaves it to the launch (0); collectors keep 1000 episodes each
+    assert _history_of(launcher.load_graph(FLEET, hands=2)) == ["samples_history:=5000"]  # at least the default
+    assert _history_of(launcher.load_graph(FLEET, hands=8)) == ["samples_history:=8000"]
+    # a per-hand collector history counts per hand; the depth has an upper bound, with a warning
+    graph = launcher.load_graph(ROOT / "config" / "graph.yaml")
+    notes = []
+    g = fleetlaunch.expand(graph, 3, per_hand={"sample_collector": {"samples_history": "{i}0000"}}, warn=notes.append)
+    assert _history_of(g)[-1] == "samples_history:=60000" and notes == []
+    g = fleetlaunch.expand(graph, 40, per_hand={"sample_collector": {"samples_history": "5000"}}, warn=notes.append)
+    assert _history_of(g)[-1] == "samples_history:=100000"
+    assert notes and "together hold 200000 episodes, more than the learner's samples_history is set to by itself " \
+        "(100000" in notes[0]
+
+
+def test_a_smaller_learner_history_set_by_the_user_is_kept_with_a_warning(tmp_path):
+    graph = launcher.load_graph(ROOT / "config" / "graph.yaml")
+    spec = graph.spec("learner")
+    graph.nodes[graph.nodes.index(spec)] = type(spec)(spec.executable, spec.name, spec.params_file,
+                                                      ["-p", "samples_history:=3000"])
+    notes = []
+    g = fleetlaunch.expand(graph, 4, warn=notes.append)
+    assert _history_of(g) == ["samples_history:=3000"]
+    assert notes == ["the learner's samples_history 3000 is smaller than the 4 hands' collector histories together "
+                     "(4000 episodes): a restarted learner catching up with all of them may drop episodes; set it to "
+                     "4000 or more (~9.1 kB per 100-step episode)"]
+    notes.clear()
+    fleetlaunch.expand(graph, 3, warn=notes.append)
+    assert notes == []
