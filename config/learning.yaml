@@ -78,7 +78,8 @@ stabilisation:
                                    # iterations on the kinematic hand, in-process measurement)
     reps_max_samples: 20000
   steps_per_episode: 100           # the thesis's table; not read by the graph: the executor's episode
-                                   # length is sim.yaml's task.episode_steps
+                                   # length is its own episode_steps (config/policy_executor.yaml);
+                                   # sim.yaml's task.episode_steps is the Gym env's (in-process)
   samples_per_iteration: 2000      # |D_train| = 2000
   # The reward of this task (eq 4.2: W_s = diag(1, 1), W_a = diag(100, 100)) is computed by the
   # executor from sim.yaml's task.w_state / task.w_action -- one place; W_s / W_a are not set here.

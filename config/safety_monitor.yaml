@@ -1,5 +1,5 @@
 # safety_monitor: latched emergency stop for the Allegro + BioTac hand.
-# The numbers match the task's terminations in config/sim.yaml (test_config.py checks it):
+# The numbers match the task's terminations in config/sim.yaml (test/test_node_params.py checks it):
 # pdc baseline 2000 + emergency pressure 280 counts; the task's workspace box. Live changes may
 # tighten these limits, never loosen them below these start-up values (docs/graph.md).
 /**/safety_monitor:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file

@@ -11,7 +11,7 @@ Timing modes
               action when none arrived in that period), as hardware does.
     lockstep  the hand advances one control period per command, as fast as the graph allows.
               The command computed from frame k is applied only after the safety monitor has
-              judged frame k (a SafetyStatus with judged_seq >= k) and found it safe: an
+              judged frame k (a SafetyStatus with judged_seq == k) and found it safe: an
               over-pressure state is never followed by another commanded step. While idle the
               last frame is re-sent every ``idle_republish`` s (same seq) as a heartbeat.
 
