@@ -1,5 +1,5 @@
 # bag_replay: plays recorded bags back onto their topics.
-/**/bag_replay:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file
+/**/bag_replay:  # any namespace: -r __ns:=/hand1 plays a bag into hand 1's namespace
   ros__parameters:
     bag: ""                  # required: bag folder, run folder, .mcap or .db3 (e.g. -p bag:=bags/run_x)
     rate: 1.0                # 0.0: as fast as possible

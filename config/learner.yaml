@@ -1,5 +1,5 @@
 # learner: LSTD + AC-REPS policy iteration on the collector's episodes.
-/**/learner:  # any namespace: -r __ns:=/hand1 runs a second hand with the same file
+/**/learner:  # any namespace: the graph's learner at the root, the fleet's in /fleet (config/fleet.yaml)
   ros__parameters:
     learning_config: ""          # learning.yaml ("" = the package's config/learning.yaml)
     section: stabilisation       # thesis ch. 4 settings: 5x5x3 x 3x3 grid, b = 3, gamma 0.7, eps 0.1
