@@ -14,6 +14,10 @@ node this graph expects there:
   seconds: a node killed with -9 and restarted leaves its old endpoint in the graph until the DDS
   participant lease ends (measured here: 20 s), and that must not stop the hand for good.
 
+An expected name may be a pattern (``fnmatch``: ``*`` also matches ``/``): the learner expects
+``/*/sample_collector`` and ``/sample_collector``, every hand's collector however many hands join.
+Each node a pattern matches is checked for duplicates on its own.
+
 What it cannot do: tell a deliberate spoofer that names its node like ours (and kills or
 outlives ours) from the real node. Network isolation is the boundary (README "Threat model").
 """
@@ -21,6 +25,7 @@ outlives ours) from the real node. Network isolation is the boundary (README "Th
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 
 #: the name rmw reports for an endpoint whose node has not been announced yet
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
@@ -35,8 +40,13 @@ def fqn(namespace: str, name: str) -> str:
     return f"{ns}/{name}" if ns else f"/{name}"
 
 
+def is_pattern(name: str) -> bool:
+    return any(c in name for c in "*?[")
+
+
 def resolve(names, own_namespace: str) -> frozenset:
-    """Expected node names: absolute ('/learner') or relative to the checking node's namespace."""
+    """Expected node names or patterns: absolute ('/learner', '/*/sample_collector') or relative
+    to the checking node's namespace."""
     out = set()
     for n in names:
         n = str(n).strip()
@@ -62,6 +72,11 @@ class PublisherCheck:
     foreign: list = field(default_factory=list)  # node names, newest evaluation
     duplicates: list = field(default_factory=list)  # expected nodes with more than one publisher
 
+    def is_expected(self, node: str) -> bool:
+        if node in self.expected:
+            return True
+        return node != UNKNOWN_NODE and any(fnmatchcase(node, p) for p in self.expected if is_pattern(p))
+
     def update(self, endpoints, now: float) -> tuple:
         """Evaluate the current publishers; returns (ok, text naming the offenders)."""
         gids = {e.gid for e in endpoints}
@@ -72,7 +87,7 @@ class PublisherCheck:
             self._first_seen.setdefault(e.gid, now)
         foreign, by_node = [], {}
         for e in endpoints:
-            if e.node in self.expected:
+            if self.is_expected(e.node):
                 by_node.setdefault(e.node, []).append(e)
             elif e.node != UNKNOWN_NODE:
                 foreign.append(e.node)
