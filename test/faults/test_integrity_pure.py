@@ -21,7 +21,8 @@ def test_relative_names_and_patterns_resolve_in_the_checking_nodes_namespace():
 @given(st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,10}", fullmatch=True), min_size=1, max_size=6, unique=True))
 def test_every_hands_collector_is_expected_and_no_other_node(hands):
     c = _check(COLLECTORS)
-    eps = [Endpoint(f"/{h}/sample_collector", (i,)) for i, h in enumerate(hands)] + [Endpoint("/sample_collector", (99,))]
+    eps = [Endpoint(f"/{h}/sample_collector", (i,)) for i, h in enumerate(hands)]
+    eps.append(Endpoint("/sample_collector", (99,)))
     assert c.update(eps, 0.0) == (True, "")
     for intruder in ("/intruder", f"/{hands[0]}/sample_collector_2", f"/{hands[0]}/learner", "/sample_collectorx"):
         ok, text = c.update(eps + [Endpoint(intruder, (1000,))], 1.0)
