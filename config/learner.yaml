@@ -15,6 +15,8 @@
     progress_csv: bags/progress.csv
     episodes_csv: ""             # one CSV line per episode used (key, hand, samples, current ones) ("" = off)
     samples_topic: episode_samples  # EpisodeSamples from the collectors (a fleet: /fleet/episode_samples)
+    samples_publishers: ["/*/sample_collector", "/sample_collector"]  # who may publish samples (patterns);
+                                 # another publisher there: no samples taken until it is gone
     samples_history: 5000        # reader depth: the histories of all hands at once on a (re)start
     max_episode_bytes: 16000000  # larger samples messages are rejected before decoding
     blas_threads: 1              # BLAS threads while adding episodes (more only spin between episodes)

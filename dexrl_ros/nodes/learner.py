@@ -18,6 +18,13 @@ late or restarts receives each collector's recent history and skips the keys it 
 ``stop_when_converged`` it exits (code 0) once tr(Sigma) is below the tolerance or the iteration
 cap is reached; the launcher then shuts the graph down.
 
+Publisher integrity: samples are taken only while every publisher of ``samples_topic`` is one of
+``samples_publishers`` (by default any node named ``sample_collector``, in any namespace;
+:mod:`dexrl_ros.integrity`). While another node publishes there the learner has no subscription
+and logs that node's name; once it is gone the learner subscribes again, and the collectors'
+transient_local histories bring the episodes it missed meanwhile (those of the newest 1000 per
+collector; older ones stay in the bags).
+
 ``offline_bags`` (paths of bags or run folders) are learned from at start, before live episodes.
 A malformed samples message (sizes, dimensions, non-finite values, too large) is rejected with a
 logged reason naming the field; the learner goes on.
@@ -54,6 +61,10 @@ PARAMS = (
           "from the current policy, iteration) is appended to this file.", read_only=True),
     Param("samples_topic", "episode_samples", "Finished episodes' transitions (dexrl_msgs/EpisodeSamples) from "
           "the collectors.", read_only=True),
+    Param("samples_publishers", ["/*/sample_collector", "/sample_collector"], "Nodes allowed to publish on "
+          "samples_topic (absolute names or fnmatch patterns): while any other node publishes there, the "
+          "learner takes no samples; once it is gone it subscribes again and receives the collectors' "
+          "histories (docs/graph.md 'Fleet').", read_only=True),
     Param("samples_history", 5000, "Depth of the samples reader (transient_local keep-last): room for the "
           "histories of all hands at once when the learner (re)starts.", 1, 1_000_000, read_only=True),
     Param("max_episode_bytes", 16_000_000, "Samples messages larger than this are rejected before decoding.",
@@ -100,13 +111,35 @@ class Learner(common.DexrlNode):
         self._publish_policy()
         for path in [x for x in p["offline_bags"] if x]:
             self._learn_offline(path)
-        self.sub = self.create_subscription(EpisodeSamples, p["samples_topic"], self._on_samples,
-                                            fleet_io.samples_qos(p["samples_history"]), raw=True)
+        # the samples are taken only while every publisher of the topic is an expected collector:
+        # the subscription is made after the first check, dropped while a foreign publisher is there
+        # and made again once it is gone (its transient_local history then arrives again)
+        self.sub = None
+        self.blocked = None  # why samples are not taken, or None
+        self.guard = common.PublisherGuard(self, {p["samples_topic"]: p["samples_publishers"]}, self._on_publishers)
         self.get_logger().info(
             f"learner up: {self.session.samples_per_iteration} samples per iteration, "
-            f"iteration {self.session.iteration}, checkpoint {ckpt}, episodes from {self.sub.topic_name}"
+            f"iteration {self.session.iteration}, checkpoint {ckpt}, "
+            f"episodes from {self.resolve_topic_name(p['samples_topic'])}"
         )
         self._check_done()
+
+    def _on_publishers(self, topic, ok, text):
+        if not ok:
+            self.blocked = text
+            if self.sub is not None:
+                self.destroy_subscription(self.sub)
+                self.sub = None
+            self.get_logger().error(f"{text}: no samples are taken while it is there")
+            return
+        if self.sub is None:
+            p = self.params
+            self.sub = self.create_subscription(EpisodeSamples, p["samples_topic"], self._on_samples,
+                                                fleet_io.samples_qos(p["samples_history"]), raw=True)
+            if self.blocked:
+                self.get_logger().info(f"{topic}: only expected publishers again; subscribed again (the "
+                                       "collectors' histories arrive again, episodes already used are skipped)")
+            self.blocked = None
 
     def _publish_policy(self):
         policy = self.session.policy

@@ -237,7 +237,8 @@ def test_executor_and_learner_reject_bad_messages(rclpy_context, ros_env, tmp_pa
         procs.append(ex)
         ck = tmp_path / "ck.npz"
         ln = NodeProcess("learner", ros_env, tmp_path, "learner.yaml",
-                         {"checkpoint": str(ck), "policy_out": "", "progress_csv": "", "stop_when_converged": False},
+                         {"checkpoint": str(ck), "policy_out": "", "progress_csv": "", "stop_when_converged": False,
+                          "samples_publishers": ["/bad_msgs_probe"]},
                          ros_args=["-r", "episode_samples:=/bad/episode_samples", "-r", "policy:=/learner_policy"])
         procs.append(ln)
         probe.wait_for(lambda: pub_p.get_subscription_count() and pub_e.get_subscription_count(), 30, "nodes")

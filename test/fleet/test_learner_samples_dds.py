@@ -1,7 +1,8 @@
 """The learner node against episode-samples messages nobody here wrote well: a publisher on the
 learner's topic sends a good episode, then wrong lengths, NaN, an oversized message, bytes that
 are no EpisodeSamples, a repeat and a conflicting repeat. The learner uses the good one once,
-names every rejection, and keeps running."""
+names every rejection, and keeps running. And a publisher that is no collector: while it is there
+the learner takes nothing, and afterwards it catches up from the collector's history."""
 
 import sys
 from pathlib import Path
@@ -32,7 +33,8 @@ def test_learner_uses_good_episodes_once_and_names_bad_ones(rclpy_context, ros_e
     cfg = small_learning(tmp_path / "learning.yaml", 1000, 5)
     learner = NodeProcess("learner", ros_env, tmp_path, "learner.yaml", {
         "learning_config": str(cfg), "checkpoint": str(tmp_path / "ck.npz"), "resume": False, "policy_out": "",
-        "progress_csv": "", "episodes_csv": str(tmp_path / "episodes.csv"), "max_episode_bytes": 20000})
+        "progress_csv": "", "episodes_csv": str(tmp_path / "episodes.csv"), "max_episode_bytes": 20000,
+        "samples_publishers": ["/probe"]})  # the probe plays the collector
     probe = Probe(rclpy_context)
     try:
         pub = probe.node.create_publisher(EpisodeSamples, "/episode_samples", fleet_io.samples_qos(100))
@@ -67,3 +69,55 @@ def test_learner_uses_good_episodes_once_and_names_bad_ones(rclpy_context, ros_e
     assert "not a decodable EpisodeSamples message" in log
     assert "handx/run/episode_000001 arrived again with other content" in log
     assert len(serialize_message(fleet_io.to_msg(_ep(n=400)))) > 20000
+
+
+def _used(tmp_path):
+    f = tmp_path / "episodes.csv"
+    return [r.split(",")[1] for r in f.read_text().splitlines()[1:]] if f.exists() else []
+
+
+def test_learner_takes_samples_only_while_every_publisher_is_a_collector(rclpy_context, ros_env, tmp_path):
+    """Defaults: any node named sample_collector may publish samples. A foreign publisher appears:
+    the learner names it and takes nothing, not even the real collector's episode sent meanwhile;
+    once it is gone the learner subscribes again and gets that episode from the collector's
+    history (the one it had used is skipped, the intruder's never used)."""
+    from rclpy.node import Node
+
+    from dexrl_msgs.msg import EpisodeSamples
+
+    cfg = small_learning(tmp_path / "learning.yaml", 1000, 5)
+    learner = NodeProcess("learner", ros_env, tmp_path, "learner.yaml", {
+        "learning_config": str(cfg), "checkpoint": str(tmp_path / "ck.npz"), "resume": False, "policy_out": "",
+        "progress_csv": "", "episodes_csv": str(tmp_path / "episodes.csv")})
+    probe = Probe(rclpy_context)
+    collector = Node("sample_collector", namespace="/hand1", context=rclpy_context)
+    intruder = Node("intruder", context=rclpy_context)
+    probe.executor.add_node(collector)
+    probe.executor.add_node(intruder)
+    try:
+        pub = collector.create_publisher(EpisodeSamples, "/episode_samples", fleet_io.samples_qos(100))
+        probe.wait_for(lambda: pub.get_subscription_count() > 0, 60, "the learner's samples subscription")
+        pub.publish(fleet_io.to_msg(_ep("hand1/run/episode_000001")))
+        probe.wait_for(lambda: _used(tmp_path) == ["hand1/run/episode_000001"], 30, "the first episode used")
+        bad = intruder.create_publisher(EpisodeSamples, "/episode_samples", fleet_io.samples_qos(100))
+        probe.wait_for(lambda: "foreign publisher(s) on /episode_samples: /intruder" in learner.output(), 15,
+                       "the learner naming the intruder")
+        probe.wait_for(lambda: pub.get_subscription_count() == 0, 10, "the learner dropping its subscription")
+        bad.publish(fleet_io.to_msg(_ep("intruder/run/episode_000001", seed=3)))
+        pub.publish(fleet_io.to_msg(_ep("hand1/run/episode_000002", seed=2)))
+        probe.spin_for(1.0)
+        assert _used(tmp_path) == ["hand1/run/episode_000001"]  # nothing taken while the intruder is there
+        intruder.destroy_publisher(bad)
+        probe.wait_for(lambda: "hand1/run/episode_000002" in _used(tmp_path), 30,
+                       "the collector's episode from its history, after the intruder left")
+        probe.spin_for(0.5)
+        assert learner.alive()
+    finally:
+        collector.destroy_node()
+        intruder.destroy_node()
+        probe.close()
+        learner.stop()
+    assert _used(tmp_path) == ["hand1/run/episode_000001", "hand1/run/episode_000002"]
+    log = learner.log_path.read_text()
+    assert "subscribed again" in log
+    assert "1 repeats skipped" in log, log[-1500:]
