@@ -41,6 +41,20 @@ def _tail(text, n=3000):
     return text[-n:] if len(text) > n else text
 
 
+def _run(cmd, timeout, **kw) -> subprocess.CompletedProcess:
+    """subprocess.run in a session of its own, the whole session killed on a timeout or any
+    other interruption (colcon's cmake, make and compilers are grandchildren)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            **kw)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
 # -- colcon from PyPI --------------------------------------------------------------------------
 
 #: run by the venv's Python with the colcon folder on PYTHONPATH: every requirement of every
@@ -100,11 +114,11 @@ def _install_colcon(target: Path) -> bool:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if target.is_dir():
             return False
+        for old in target.parent.glob(f"{target.name}.partial-*"):  # left by an interrupted install
+            shutil.rmtree(old, ignore_errors=True)
         scratch = target.parent / f"{target.name}.partial-{os.getpid()}"
-        shutil.rmtree(scratch, ignore_errors=True)
-        r = subprocess.run([sys.executable, "-m", "pip", "install", "--disable-pip-version-check", "-q",
-                            "--no-deps", "--target", str(scratch), "-r", str(REQUIREMENTS)],
-                           capture_output=True, text=True, timeout=600)
+        r = _run([sys.executable, "-m", "pip", "install", "--disable-pip-version-check", "-q",
+                  "--no-deps", "--target", str(scratch), "-r", str(REQUIREMENTS)], timeout=600)
         if r.returncode != 0:
             shutil.rmtree(scratch, ignore_errors=True)
             err = "\n".join(line for line in r.stderr.splitlines() if "is ignored" not in line)
@@ -283,8 +297,7 @@ def test_colcon_build_and_installed_graph(mode, colcon, ros_env, rclpy_context, 
 
     # build, with the README's command, colcon run by the venv's Python
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", *cmd], cwd=ws, env={**base, "PYTHONPATH": str(colcon)},
-                       capture_output=True, text=True, timeout=600)
+    r = _run([sys.executable, "-m", *cmd], timeout=600, cwd=ws, env={**base, "PYTHONPATH": str(colcon)})
     t_build = time.monotonic() - t0
     out = r.stdout + r.stderr
     assert r.returncode == 0, f"{' '.join(cmd)} failed (exit {r.returncode}):\n{_tail(out)}"
@@ -301,20 +314,25 @@ def test_colcon_build_and_installed_graph(mode, colcon, ros_env, rclpy_context, 
     assert "PYTHONPATH" in env and "AMENT_PREFIX_PATH" in env, env
     r = subprocess.run([sys.executable, "-c", _WHERE], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=120)
-    assert r.returncode == 0, f"the installed packages do not import:\n{_tail(r.stderr)}"
+    assert r.returncode == 0, f"the installed packages do not work (import, finding files):\n{_tail(r.stderr)}"
     where = json.loads(r.stdout.splitlines()[-1])
     share = install / "dexrl_ros" / "share" / "dexrl_ros"
     code_home = ws / "src" / "dexrl_ros" if mode == "symlink" else install / "dexrl_ros"
-    assert _is_under(where["dexrl_ros"], code_home), (where["dexrl_ros"], code_home)
-    assert _is_under(where["dexrl_msgs"], ws), where["dexrl_msgs"]
+    assert _is_under(where["dexrl_ros"], code_home), f"dexrl_ros is imported from {where['dexrl_ros']}, not {code_home}"
+    assert _is_under(where["dexrl_msgs"], ws), f"dexrl_msgs is imported from {where['dexrl_msgs']}, not {ws}"
     _check_msgs_libraries(where["libs"], ws, "the installed dexrl_msgs")
-    assert where["graph"] == str(share / "config" / "graph.yaml"), where["graph"]
-    assert where["learning"] == str(share / "config" / "learning.yaml"), where["learning"]
-    assert where["sim"] == str(share / "config" / "sim.yaml"), where["sim"]
-    assert where["launch"] == str(share / "launch" / "stabilize.launch.py"), where["launch"]
-    assert where["msg_dir"] == str(install / "dexrl_msgs" / "share" / "dexrl_msgs" / "msg"), where["msg_dir"]
+    expected = {
+        "graph": ("resources.config_file('graph.yaml')", share / "config" / "graph.yaml"),
+        "learning": ("learning.config.default_path()", share / "config" / "learning.yaml"),
+        "sim": ("sim.config.default_config_path()", share / "config" / "sim.yaml"),
+        "launch": ("resources.launch_file('stabilize.launch.py')", share / "launch" / "stabilize.launch.py"),
+        "msg_dir": ("resources.msg_dir()", install / "dexrl_msgs" / "share" / "dexrl_msgs" / "msg"),
+    }
+    for key, (what, want) in expected.items():
+        assert where[key] == str(want), f"{what} is {where[key]}, not the installed {want}"
     for exe, path in where["executables"].items():
-        assert path == str(install / "dexrl_ros" / "lib" / "dexrl_ros" / exe), (exe, path)
+        want = install / "dexrl_ros" / "lib" / "dexrl_ros" / exe
+        assert path == str(want), f"resources.executable({exe!r}) is {path}, not the installed {want}"
     for path in [where["dexrl_ros"], where["dexrl_msgs"], where["graph"], where["learning"],
                  where["sim"], where["msg_dir"], *where["executables"].values()]:
         _not_from_checkout(path)
