@@ -32,8 +32,18 @@ ACTION_DIM = 2
 MAX_SAMPLES = 100_000
 MAX_TEXT = 512
 MAX_POLICY_RUNS = 10_000
+#: the learner's EpisodeSamples reader depth (episodes): its default (samples_history 0), and the
+#: most a fleet launch sets by itself (hands x the collectors' writer histories). One 100-step
+#: episode is ~9.1 kB serialised (n x 11 float64 + strings): 5000 ~ 46 MB, 100 000 ~ 0.9 GB when full
+DEFAULT_LEARNER_HISTORY = 5000
+MAX_LEARNER_HISTORY = 100_000
+#: the collector's writer history (its samples_history parameter's default)
+DEFAULT_COLLECTOR_HISTORY = 1000
 
 _HAND_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,62}$")
+#: episode keys: the hand's characters plus the separators of ``<hand>/<run>/<bag>`` and of a
+#: split bag's ``#episode=<id>`` -- no control characters, no commas (the learner's CSV files)
+_KEY_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_./#=-]*$")
 _POLICY_RE = re.compile(r"(?:^|/)it(\d+)$")
 
 #: fleet-wide topic names (absolute): the learner lives in the namespace /fleet
@@ -57,7 +67,10 @@ def hand_name(namespace: str, fallback: str | None = None) -> str:
     ``lab.hand1``); in the root namespace ``fallback`` or this host's name."""
     ns = (namespace or "/").strip("/")
     name = ns.replace("/", ".") if ns else (fallback or socket.gethostname() or "hand")
-    name = re.sub(r"[^A-Za-z0-9_.-]", "_", name)[:63]
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+    if len(name) > 63:  # cut, two long namespaces could give one name: refused instead
+        raise ValueError(f"hand name {name!r} (from namespace {namespace!r}): {len(name)} characters, at most 63; "
+                         "set the collector's 'hand' parameter or use a shorter namespace")
     check_hand(name)
     return name
 
@@ -68,9 +81,18 @@ def check_hand(name: str) -> str:
     return name
 
 
+def check_key(key: str) -> str:
+    """``key`` if it is a usable episode key: 1..MAX_TEXT characters of A-Z a-z 0-9 _ . - / # =,
+    not starting with one of . - / # =; else ValueError naming it (repr)."""
+    if not isinstance(key, str) or not key or len(key) > MAX_TEXT or not _KEY_RE.match(key):
+        raise ValueError(f"key {key!r}: 1..{MAX_TEXT} characters of A-Z a-z 0-9 _ . - / # = "
+                         "(not starting with . - / # =)")
+    return key
+
+
 def episode_key(hand: str, run: str, bag_name: str) -> str:
     """The fleet-unique key of one episode bag."""
-    return f"{check_hand(hand)}/{run}/{bag_name}"
+    return check_key(f"{check_hand(hand)}/{run}/{bag_name}")
 
 
 def policy_iteration(policy_id: str):
@@ -183,8 +205,9 @@ def _text(msg, name):
 def decode(msg, state_dim=STATE_DIM, action_dim=ACTION_DIM, max_samples=MAX_SAMPLES) -> FleetEpisode:
     """FleetEpisode from an EpisodeSamples message (or any object with its fields). Checks the
     dimensions and every array length against n (and n against ``max_samples``) before building
-    arrays; raises EpisodeSamplesError naming the field. Values (NaN, inf) are checked by the
-    learning core when the samples are added."""
+    arrays; raises EpisodeSamplesError naming the field. Values (NaN, inf, actions outside the
+    learner's bounds, states far outside its feature grid) are checked by
+    :meth:`dexrl_ros.training.LearnerSession.add_episode` before anything is added."""
     key, hand = _text(msg, "key"), _text(msg, "hand")
     if not key:
         raise EpisodeSamplesError("key: empty")
@@ -192,6 +215,10 @@ def decode(msg, state_dim=STATE_DIM, action_dim=ACTION_DIM, max_samples=MAX_SAMP
         check_hand(hand)
     except ValueError as exc:
         raise EpisodeSamplesError(f"hand: {exc}") from None
+    try:
+        check_key(key)
+    except ValueError as exc:
+        raise EpisodeSamplesError(str(exc)) from None
     if not key.startswith(hand + "/"):
         raise EpisodeSamplesError(f"key {key!r} does not start with its hand {hand!r}")
     n = int(msg.n)

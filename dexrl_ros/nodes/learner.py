@@ -2,10 +2,12 @@
 
 Each finished episode arrives over DDS as one dexrl_msgs/EpisodeSamples message on
 ``samples_topic`` (``episode_samples``; ``/fleet/episode_samples`` in a fleet): its transitions
-(s, a, r, s', a'), rebuilt by the collector from the episode's bag with
-:func:`dexrl_ros.training.bag_episodes` -- the same code ``dexrl learn`` uses offline -- and the
-policy that chose each action. The learner reads no files of the hands. It adds each episode
-whole to a :class:`dexrl_ros.training.LearnerSession`, at most once per fleet-wide key
+(s, a, r, s', a') and the policy that chose each action, built by the collector from the task
+states it decoded while recording the episode's bag (:func:`dexrl_ros.training.recorded_episodes`;
+the bag is read back with :func:`dexrl_ros.training.bag_episodes` only when a task state could
+not be decoded) -- the same transitions ``dexrl learn`` reads from the bag offline. The learner
+reads no files of the hands. It adds each episode whole to a
+:class:`dexrl_ros.training.LearnerSession`, at most once per fleet-wide key
 (``<hand>/<run>/<bag>``), and whenever ``samples_per_iteration`` new samples drawn from the current
 policy are in (``reps_samples: current``; older samples go to LSTD only) it runs one
 policy-iteration step, publishes the new policy on ``policy`` (transient_local), the progress on
@@ -18,9 +20,18 @@ late or restarts receives each collector's recent history and skips the keys it 
 ``stop_when_converged`` it exits (code 0) once tr(Sigma) is below the tolerance or the iteration
 cap is reached; the launcher then shuts the graph down.
 
+Publisher integrity: samples are taken only while every publisher of ``samples_topic`` is one of
+``samples_publishers`` (by default any node named ``sample_collector``, in any namespace;
+:mod:`dexrl_ros.integrity`). While another node publishes there the learner has no subscription
+and logs that node's name; once it is gone the learner subscribes again, and the collectors'
+transient_local histories bring the episodes it missed meanwhile (those of the newest 1000 per
+collector; older ones stay in the bags).
+
 ``offline_bags`` (paths of bags or run folders) are learned from at start, before live episodes.
-A malformed samples message (sizes, dimensions, non-finite values, too large) is rejected with a
-logged reason naming the field; the learner goes on.
+A malformed samples message (sizes, dimensions, non-finite values, actions outside the learner's
+bounds, states far outside its feature grid, too large) is rejected with a logged reason naming
+the field (and the row and value); nothing of it is added and the learner goes on. An iteration
+that fails keeps nothing of the episode that completed its batch (logged as not used).
 """
 
 import sys
@@ -44,7 +55,8 @@ PARAMS = (
     Param("checkpoint", "bags/learner_checkpoint.npz", "Checkpoint file, written after every iteration.",
           read_only=True),
     Param("resume", True, "Resume from the checkpoint when it exists.", read_only=True),
-    Param("run_id", "run", "Prefix of the policy ids this learner publishes.", read_only=True),
+    Param("run_id", "run", "Prefix of the run id of a fresh session: <run_id>-<time+random suffix>, its policies "
+          "<run id>/it<k>; a resumed session keeps its checkpoint's run id.", read_only=True),
     Param("offline_bags", [""], "Bags or run folders to learn from at start ([''] : none).", read_only=True),
     Param("stop_when_converged", True, "Exit once converged (tr(Sigma) < tolerance or iteration cap)."),
     Param("policy_out", "", "If set, the newest policy is also written to this JSON file (atomically).",
@@ -54,8 +66,14 @@ PARAMS = (
           "from the current policy, iteration) is appended to this file.", read_only=True),
     Param("samples_topic", "episode_samples", "Finished episodes' transitions (dexrl_msgs/EpisodeSamples) from "
           "the collectors.", read_only=True),
-    Param("samples_history", 5000, "Depth of the samples reader (transient_local keep-last): room for the "
-          "histories of all hands at once when the learner (re)starts.", 1, 1_000_000, read_only=True),
+    Param("samples_publishers", ["/*/sample_collector", "/sample_collector"], "Nodes allowed to publish on "
+          "samples_topic (absolute names or fnmatch patterns): while any other node publishes there, the "
+          "learner takes no samples; once it is gone it subscribes again and receives the collectors' "
+          "histories (docs/graph.md 'Fleet').", read_only=True),
+    Param("samples_history", 0, "Depth of the samples reader (transient_local keep-last): room for the "
+          "histories of all hands at once when the learner (re)starts (~9.1 kB per 100-step episode); 0: "
+          f"{fleet.DEFAULT_LEARNER_HISTORY}, and in a fleet launch hands x the collectors' samples_history "
+          f"(at most {fleet.MAX_LEARNER_HISTORY}).", 0, 1_000_000, read_only=True),
     Param("max_episode_bytes", 16_000_000, "Samples messages larger than this are rejected before decoding.",
           1000, 2**31 - 1, read_only=True),
     Param("blas_threads", 1, "BLAS threads while episodes are added (more only spin: docs/graph.md 'Fleet'); "
@@ -87,9 +105,19 @@ class Learner(common.DexrlNode):
             except training.CheckpointError as exc:
                 raise common.ParameterError(f"cannot resume: {exc} (move it away or set resume:=false)") from None
             self.get_logger().info(f"resumed from {ckpt}: iteration {self.session.iteration}, "
-                                   f"{self.session.pi.n_samples} samples, {len(self.session.consumed)} episodes")
+                                   f"{self.session.pi.n_samples} samples, {len(self.session.consumed)} episodes, "
+                                   f"run id {self.session.run_id}")
+            ignored = training.ignored_on_resume(self.session, cfg, spi, p["run_id"], p["reps_samples"])
+            if ignored:
+                self.get_logger().warning(
+                    f"resumed from {ckpt}: these settings (parameters, {p['learning_config'] or 'learning.yaml'} "
+                    f"section {p['section']}) differ from the checkpoint's and are ignored: " + "; ".join(ignored)
+                    + " (resume:=false to start afresh with them)")
         else:
-            self.session = training.LearnerSession(cfg, spi, p["run_id"], p["reps_samples"])
+            # a run id of its own: policies of an earlier session under the same run_id (whose
+            # episodes may still be in the collectors' histories) are not this session's
+            self.session = training.LearnerSession(cfg, spi, training.unique_run_id(p["run_id"]), p["reps_samples"],
+                                                   run_base=p["run_id"])
         self.session.around_iterate = blas.setup(p["blas_threads"], p["iterate_threads"])
         self.ckpt = ckpt
         self.unsaved = False  # episodes added since the last checkpoint
@@ -100,13 +128,36 @@ class Learner(common.DexrlNode):
         self._publish_policy()
         for path in [x for x in p["offline_bags"] if x]:
             self._learn_offline(path)
-        self.sub = self.create_subscription(EpisodeSamples, p["samples_topic"], self._on_samples,
-                                            fleet_io.samples_qos(p["samples_history"]), raw=True)
+        # the samples are taken only while every publisher of the topic is an expected collector:
+        # the subscription is made after the first check, dropped while a foreign publisher is there
+        # and made again once it is gone (its transient_local history then arrives again)
+        self.sub = None
+        self.blocked = None  # why samples are not taken, or None
+        self.guard = common.PublisherGuard(self, {p["samples_topic"]: p["samples_publishers"]}, self._on_publishers)
         self.get_logger().info(
             f"learner up: {self.session.samples_per_iteration} samples per iteration, "
-            f"iteration {self.session.iteration}, checkpoint {ckpt}, episodes from {self.sub.topic_name}"
+            f"iteration {self.session.iteration}, checkpoint {ckpt}, "
+            f"episodes from {self.resolve_topic_name(p['samples_topic'])}"
         )
         self._check_done()
+
+    def _on_publishers(self, topic, ok, text):
+        if not ok:
+            self.blocked = text
+            if self.sub is not None:
+                self.destroy_subscription(self.sub)
+                self.sub = None
+            self.get_logger().error(f"{text}: no samples are taken while it is there")
+            return
+        if self.sub is None:
+            p = self.params
+            self.sub = self.create_subscription(
+                EpisodeSamples, p["samples_topic"], self._on_samples,
+                fleet_io.samples_qos(p["samples_history"] or fleet.DEFAULT_LEARNER_HISTORY), raw=True)
+            if self.blocked:
+                self.get_logger().info(f"{topic}: only expected publishers again; subscribed again (the "
+                                       "collectors' histories arrive again, episodes already used are skipped)")
+            self.blocked = None
 
     def _publish_policy(self):
         policy = self.session.policy
@@ -134,9 +185,7 @@ class Learner(common.DexrlNode):
         try:
             ep = fleet_io.from_bytes(data, self.params["max_episode_bytes"])
         except fleet.EpisodeSamplesError as exc:
-            self.rejected += 1
-            if self.rejected <= 20 or self.rejected % 100 == 0:  # every reason named, a flood bounded
-                self.get_logger().error(f"rejected an episode samples message ({self.rejected} so far): {exc}")
+            self._reject(f"rejected an episode samples message ({self.rejected + 1} so far): {exc}")
             return
         stale0, iteration = self.session.stale_samples, self.session.iteration
         if self._add(ep.key, ep.transitions, ep.policy_ids, fleet.digest(ep.transitions, ep.policy_ids)):
@@ -159,9 +208,9 @@ class Learner(common.DexrlNode):
         before = len(self.session.consumed)
         try:
             done = self.session.add_episode(key, trans, policy_ids, digest)
-        except ValueError as exc:  # non-finite values, wrong shapes, a key conflict: this episode only
-            self.rejected += 1
-            self.get_logger().error(f"episode {key} not used: {exc}")
+        except ValueError as exc:  # values out of range, wrong shapes, a key conflict, a failed
+            # iteration (rolled back): this episode only, nothing of it was added
+            self._reject(f"episode {key} not used: {exc}")
             return False
         added = len(self.session.consumed) > before
         self.unsaved = self.unsaved or added
@@ -172,6 +221,11 @@ class Learner(common.DexrlNode):
             report["time_s"] = time.perf_counter() - t0
             self._progress(report)
         return added
+
+    def _reject(self, text):
+        self.rejected += 1
+        if self.rejected <= 20 or self.rejected % 100 == 0:  # every reason named, a flood bounded
+            self.get_logger().error(text)
 
     def _progress(self, r):
         m = LearnerProgress(iteration=r["iteration"], samples=r["n_samples"], average_reward=r["average_reward"],

@@ -3,6 +3,7 @@ built), the collector's in-memory transitions = what offline learning reads back
 the learner's rule for stale samples (LSTD only), and `dexrl learn --order`."""
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -24,8 +25,8 @@ from test_learn import SMALL  # noqa: E402
 
 def _episode(n=5, key="hand1/run/episode_000001", pids=None, seed=0):
     rng = np.random.default_rng(seed)
-    t = {"s": rng.random((n, 3)), "a": rng.normal(size=(n, 2)) * 0.05, "r": -rng.random(n),
-         "s_next": rng.random((n, 3)), "a_next": rng.normal(size=(n, 2)) * 0.05,
+    t = {"s": rng.random((n, 3)), "a": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1), "r": -rng.random(n),
+         "s_next": rng.random((n, 3)), "a_next": np.clip(rng.normal(size=(n, 2)) * 0.05, -0.1, 0.1),
          "terminal": np.arange(n) == n - 1}
     pids = np.array(pids if pids is not None else ["run/it0"] * n, dtype=object)
     return fleet.FleetEpisode(key, key.split("/")[0], 1, t, pids, n + 1, float(t["r"].sum()), 1, "over_pressure",
@@ -293,3 +294,184 @@ def test_blas_threads_are_set_at_run_time_and_restored():
     with around():
         assert set(blas.get_threads()) == {1}
     assert blas.get_threads() == before
+
+
+# -- learner: values outside what an honest hand sends are refused before anything is added ------
+@pytest.mark.parametrize("field, value, text", [
+    ("a", 1e200, "a row 3 = [1e+200"),          # made every later iteration raise (sigma not finite)
+    ("a", 1000.0, "a row 3 = [1000.0"),         # was learned from silently: tr(Sigma) 6e4
+    ("a", -0.2, "outside the action bounds [-0.1, -0.1]..[0.1, 0.1]"),
+    ("a_next", 5.0, "a_next row 3 = [5.0"),
+    ("s", 1e6, "s row 3 = [1000000.0"),
+    ("s_next", -1.5, "s_next row 3 = [-1.5"),
+])
+def test_out_of_range_episode_is_refused_naming_field_row_value(field, value, text):
+    s = training.LearnerSession(_cfg(), 40, "run")
+    good = _episode(30, "hand1/e/episode_000001", seed=1)
+    s.add_episode(good.key, good.transitions, good.policy_ids)
+    bad = _episode(15, "hand1/e/episode_000002", seed=2)
+    bad.transitions[field][3, 0] = value
+    ep = fleet_io.from_bytes(serialize_message(_msg(bad)), 10**6)  # the wire's decode lets it through
+    n = s.pi.n_samples
+    with pytest.raises(ValueError) as exc:
+        s.add_episode(ep.key, ep.transitions, ep.policy_ids)
+    assert text in str(exc.value) and "hand1/e/episode_000002" in str(exc.value)
+    assert s.pi.n_samples == n and not s.is_used(ep.key) and s.iteration == 0
+    for i in range(3, 6):  # the learner goes on: later episodes iterate
+        e = _episode(30, f"hand2/e/episode_{i:06d}", pids=[s.policy.policy_id] * 30, seed=i)
+        s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert s.iteration == 2 and np.isfinite(s.policy.trace_sigma()) and s.policy.trace_sigma() < 0.1
+
+
+def test_actions_on_the_bounds_are_accepted():
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    e = _episode(10, "hand1/e/episode_000001")
+    e.transitions["a"][:, :] = 0.1 + 1e-12  # clipped by the executor, a rounding beyond
+    e.transitions["a_next"][:, :] = -0.1
+    e.transitions["s"][:, :] = 1.0
+    s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert s.is_used(e.key)
+
+
+def test_a_failed_iteration_keeps_nothing_of_its_episode(monkeypatch):
+    eps = [_episode(30, f"hand1/e/episode_{i:06d}", seed=i) for i in range(1, 6)]
+    ref = training.LearnerSession(_cfg(), 40, "run")
+    for e in eps[:1] + eps[2:]:
+        ref.add_episode(e.key, e.transitions, e.policy_ids)
+    s = training.LearnerSession(_cfg(), 40, "run")
+    s.add_episode(eps[0].key, eps[0].transitions, eps[0].policy_ids)
+    real, calls = type(s.pi).iterate, []
+
+    def failing(pi):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("sigma: contains NaN or infinite values")
+        return real(pi)
+
+    monkeypatch.setattr(type(s.pi), "iterate", failing)
+    n, pending = s.pi.n_samples, s.n_pending
+    with pytest.raises(training.IterationFailed, match="episode hand1/e/episode_000002: the policy-iteration step "
+                       "it completed failed .*sigma: contains NaN.* not used"):
+        s.add_episode(eps[1].key, eps[1].transitions, eps[1].policy_ids)
+    assert (s.pi.n_samples, s.n_pending, s.iteration, s.consumed) == (n, pending, 0, [eps[0].key])
+    for e in eps[2:]:  # not wedged: the next batch iterates, exactly as without that episode
+        s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert s.iteration == ref.iteration >= 1 and s.consumed == ref.consumed and len(calls) == 1 + s.iteration
+    np.testing.assert_array_equal(s.policy.theta_mu, ref.policy.theta_mu)
+
+
+def test_a_checkpoint_holding_out_of_range_rows_is_refused(tmp_path, monkeypatch):
+    s = training.LearnerSession(_cfg(), 1000, "run")
+    bad = _episode(10, "hand1/e/episode_000001")
+    bad.transitions["a"][4, 1] = 1e200
+    monkeypatch.setattr(training, "check_ranges", lambda *a: None)  # a learner before the check
+    s.add_episode(bad.key, bad.transitions, bad.policy_ids)
+    s.save(tmp_path / "ck.npz")
+    monkeypatch.undo()
+    with pytest.raises(training.CheckpointError, match=r"ck.npz: its pending AC-REPS batch: a row 4 = \[.*1e\+200\]"):
+        training.LearnerSession.load(tmp_path / "ck.npz")
+
+
+def _live_checkpoint(tmp_path, spi, **cfg_over):
+    """Bags of two hands and the checkpoint of a 'live' learner that used them interleaved, with
+    samples_per_iteration ``spi`` (a node parameter, not the section's 40) and learner settings
+    ``cfg_over`` (e.g. its seed)."""
+    keys = _two_hand_bags(tmp_path)
+    cfg = tmp_path / "learning.yaml"
+    cfg.write_text(SMALL)
+    order = [keys[3], keys[0], keys[4], keys[1], keys[2]]
+    live = training.LearnerSession(dict(_cfg(), **cfg_over), spi, "run")
+    by_key = {k: (tr, t) for k, tr, t in list(training.bag_episodes(tmp_path / "hand1"))
+              + list(training.bag_episodes(tmp_path / "hand2"))}
+    for k in order:
+        tr, t = by_key[k]
+        live.add_episode(k, tr, t.policy_ids, fleet.digest(tr, t.policy_ids))
+    live.save(tmp_path / "live.npz")
+    return live, cfg
+
+
+def test_order_replays_with_the_checkpoints_samples_per_iteration_and_settings(tmp_path, capsys):
+    live, cfg = _live_checkpoint(tmp_path, 25, seed=7, max_iterations=3)
+    assert live.iteration >= 1
+    code = dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+                  "--order", str(tmp_path / "live.npz"), "--checkpoint", str(tmp_path / "off.npz")])
+    assert code == 0, capsys.readouterr().err
+    off = training.LearnerSession.load(tmp_path / "off.npz")
+    assert off.samples_per_iteration == 25 and off.iteration == live.iteration and off.pi.config == live.pi.config
+    np.testing.assert_allclose(off.policy.theta_mu, live.policy.theta_mu, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("flags, text", [
+    (["--samples-per-iteration", "40"], "--samples-per-iteration 40 differs from the checkpoint's "
+     "samples_per_iteration 25"),
+    (["--seed", "0"], "--seed 0 differs from the checkpoint's seed 7"),
+    (["--max-iterations", "9"], "--max-iterations 9 differs from the checkpoint's max_iterations 3"),
+    (["--run-id", "other"], "--run-id 'other' differs from the checkpoint's run id 'run'"),
+    (["--reps-samples", "all"], "--reps-samples 'all' differs from the checkpoint's reps_samples 'current'"),
+    (["--section", "stabilisation"], "learner setting gamma 0.7 differs from the checkpoint's 0.5"),
+])
+def test_order_refuses_flags_that_differ_from_the_checkpoint(tmp_path, capsys, flags, text):
+    live, cfg = _live_checkpoint(tmp_path, 25, seed=7, max_iterations=3, gamma=0.5)
+    code = dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
+                  "--order", str(tmp_path / "live.npz"), "--checkpoint", str(tmp_path / "off.npz")] + flags)
+    err = capsys.readouterr().err
+    assert code == 2 and text in err and f"--order {tmp_path / 'live.npz'}" in err, err
+    assert not (tmp_path / "off.npz").exists()
+
+
+def test_long_hand_names_are_refused_not_cut():
+    assert fleet.hand_name("/" + "h" * 63) == "h" * 63
+    with pytest.raises(ValueError, match=r"hand name 'h{64}' \(from namespace '/h{64}'\): 64 characters, at most 63"):
+        fleet.hand_name("/" + "h" * 64)  # cut to 63, '/hhh...h1' and '/hhh...h2' were one hand
+
+
+@pytest.mark.parametrize("key", ["hand1/run/ep,1", "hand1/run/ep\n1", "hand1/run/ep\x1b[2J", "hand1/run/ep 1",
+                                 "hand1/run/é"])
+def test_keys_with_commas_or_control_characters_are_refused(key):
+    m = _msg(_episode(5))
+    m.key = key
+    with pytest.raises(fleet.EpisodeSamplesError, match=f"key {re.escape(repr(key))}: 1..512 characters of"):
+        fleet.decode(deserialize_message(serialize_message(m), EpisodeSamples))
+    for ok in ("hand1/run/episode_000012_r1", "hand1/run/episode_000012#episode=3"):
+        m.key = ok
+        assert fleet.decode(m).key == ok
+
+
+# -- learner: a fresh session's run id is its own -------------------------------------------------
+def test_a_fresh_learner_does_not_take_an_earlier_learners_policies_for_its_own(tmp_path):
+    assert training.unique_run_id("run", now=1_765_000_000, token=b"\x4f\x2a") == "run-t6u2ps4f2a"
+    ids = {training.unique_run_id("run") for _ in range(50)}
+    assert len(ids) == 50 and all(re.fullmatch(r"run-[0-9a-z]{6}[0-9a-f]{4}", i) for i in ids)
+    # the earlier learner, and one started afresh (resume:=false) with the same run_id, as the node makes them
+    old = training.LearnerSession(_cfg(), 40, training.unique_run_id("run"), run_base="run")
+    new = training.LearnerSession(_cfg(), 40, training.unique_run_id("run"), run_base="run")
+    for s, seeds in ((old, (0, 1)), (new, (2, 3))):
+        for i in seeds:
+            e = _episode(20, f"hand1/episodes/episode_{i:06d}", seed=i)
+            s.add_episode(e.key, e.transitions, e.policy_ids)
+    assert old.iteration == new.iteration == 1 and old.policy.policy_id != new.policy.policy_id
+    # an episode a hand drew under the old learner's it1, still in a collector's history: LSTD only
+    stale = _episode(20, "hand1/episodes/episode_000099", pids=[old.policy.policy_id] * 20, seed=99)
+    new.add_episode(stale.key, stale.transitions, stale.policy_ids)
+    assert new.stale_samples == 20 and new.n_pending == 0
+    mine = _episode(20, "hand1/episodes/episode_000100", pids=[new.policy.policy_id] * 20, seed=100)
+    new.add_episode(mine.key, mine.transitions, mine.policy_ids)
+    assert new.n_pending == 20 and new.stale_samples == 20
+    # another run's ids (a bag of other software, another run_id) are of unknown provenance: current
+    other = _episode(20, "hand1/episodes/episode_000101", pids=["lab7/it1"] * 20, seed=101)
+    new.add_episode(other.key, other.transitions, other.policy_ids)
+    assert new.iteration == 2 and new.stale_samples == 20
+    # the run id and its lineage are the checkpoint's on resume, and what dexrl learn --order replays with
+    new.save(tmp_path / "ck.npz")
+    back = training.LearnerSession.load(tmp_path / "ck.npz")
+    assert (back.run_id, back.run_base, back.policy.policy_id) == (new.run_id, "run", new.policy.policy_id)
+    assert training.read_order(tmp_path / "ck.npz")[1] == new.run_id
+
+
+def test_resume_names_the_settings_the_checkpoint_overrides():
+    s = training.LearnerSession(dict(_cfg(), seed=3), 40, "run-t1bigg4f2a")
+    assert training.ignored_on_resume(s, dict(_cfg(), seed=3), 40, "run", "current") == []
+    got = training.ignored_on_resume(s, dict(_cfg(), seed=5, gamma=0.9), 25, "other", "all")
+    assert got == ["samples_per_iteration 25 (checkpoint: 40)", "reps_samples 'all' (checkpoint: 'current')",
+                   "run_id 'other' (checkpoint: 'run-t1bigg4f2a')", "gamma 0.9 (checkpoint: 0.7)",
+                   "seed 5 (checkpoint: 3)"]
