@@ -305,7 +305,7 @@ def test_colcon_build_and_installed_graph(mode, colcon, ros_env, rclpy_context, 
     for pkg in ("dexrl_msgs", "dexrl_ros"):
         assert f"Finished <<< {pkg}" in out, f"{' '.join(cmd)} did not build {pkg}:\n{_tail(out)}"
         assert (ws / "install" / pkg / "share/ament_index/resource_index/packages" / pkg).is_file(), pkg
-    assert "2 packages finished" in out, _tail(out)
+    assert "2 packages finished" in out, f"expected exactly dexrl_msgs and dexrl_ros to be built:\n{_tail(out)}"
     install = ws / "install"
 
     # the installed copy is what runs, with only install/setup.sh's environment
