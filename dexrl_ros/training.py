@@ -404,6 +404,13 @@ def recorded_episodes(bag_path, key, task_states):
                                                                    complete_only=False)))
 
 
+def full_learner_config(cfg: dict) -> dict:
+    """A learner config with every setting filled in, as a checkpoint holds it."""
+    from dexrl_ros.learning.config import learner_config
+
+    return learner_config(cfg)
+
+
 def learner_settings(learning_yaml=None, section="stabilisation"):
     """(learner config dict, samples_per_iteration, steps_per_episode) of a config/learning.yaml
     section."""

@@ -176,7 +176,6 @@ def replay_settings(args, ck):
     import json
 
     from dexrl_ros import training
-    from dexrl_ros.learning.config import learner_config
 
     cfg = json.loads(json.dumps(ck.pi.config))
     differ = []
@@ -195,8 +194,8 @@ def replay_settings(args, ck):
         section = args.section or "stabilisation"
         try:
             sec, _, _ = training.learner_settings(args.config, section)
-            mine = json.loads(json.dumps(learner_config(dict(sec, seed=cfg["seed"],
-                                                             max_iterations=cfg["max_iterations"]))))
+            mine = training.full_learner_config(dict(sec, seed=cfg["seed"], max_iterations=cfg["max_iterations"]))
+            mine = json.loads(json.dumps(mine))
         except (ValueError, OSError) as exc:
             raise ValueError(f"learning config: {exc}") from None
         names = " ".join(f"{k} {v}" for k, v in (("--config", args.config), ("--section", args.section)) if v)

@@ -360,6 +360,7 @@ def test_a_failed_iteration_keeps_nothing_of_its_episode(monkeypatch):
     np.testing.assert_array_equal(s.policy.theta_mu, ref.policy.theta_mu)
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # the 1e200 row's features, on purpose
 def test_a_checkpoint_holding_out_of_range_rows_is_refused(tmp_path, monkeypatch):
     s = training.LearnerSession(_cfg(), 1000, "run")
     bad = _episode(10, "hand1/e/episode_000001")
