@@ -2,7 +2,6 @@
 built), the collector's in-memory transitions = what offline learning reads back from its bag,
 the learner's rule for stale samples (LSTD only), and `dexrl learn --order`."""
 
-import json
 import re
 import sys
 from pathlib import Path
@@ -221,19 +220,27 @@ def _two_hand_bags(tmp_path):
     return keys
 
 
-def test_order_replays_the_learners_episode_order(tmp_path, capsys):
+def _live_checkpoint(tmp_path, spi, **cfg_over):
+    """Bags of two hands and the checkpoint of a 'live' learner that used them interleaved, with
+    samples_per_iteration ``spi`` (a node parameter, not the section's 40) and learner settings
+    ``cfg_over`` (e.g. its seed)."""
     keys = _two_hand_bags(tmp_path)
     cfg = tmp_path / "learning.yaml"
     cfg.write_text(SMALL)
-    # a 'live' learner that got the episodes interleaved across the hands
     order = [keys[3], keys[0], keys[4], keys[1], keys[2]]
-    live = training.LearnerSession(json.loads(json.dumps(_cfg())), 40, "run")
+    live = training.LearnerSession(dict(_cfg(), **cfg_over), spi, "run")
     by_key = {k: (tr, t) for k, tr, t in list(training.bag_episodes(tmp_path / "hand1"))
               + list(training.bag_episodes(tmp_path / "hand2"))}
     for k in order:
         tr, t = by_key[k]
         live.add_episode(k, tr, t.policy_ids, fleet.digest(tr, t.policy_ids))
     live.save(tmp_path / "live.npz")
+    return live, cfg
+
+
+def test_order_replays_the_learners_episode_order(tmp_path, capsys):
+    live, cfg = _live_checkpoint(tmp_path, 40)  # the section's own samples_per_iteration
+    order = live.consumed
     assert live.iteration >= 1
     code = dexrl(["learn", "--bags", str(tmp_path / "hand1"), str(tmp_path / "hand2"), "--config", str(cfg),
                   "--order", str(tmp_path / "live.npz"), "--checkpoint", str(tmp_path / "off.npz"),
@@ -371,24 +378,6 @@ def test_a_checkpoint_holding_out_of_range_rows_is_refused(tmp_path, monkeypatch
     monkeypatch.undo()
     with pytest.raises(training.CheckpointError, match=r"ck.npz: its pending AC-REPS batch: a row 4 = \[.*1e\+200\]"):
         training.LearnerSession.load(tmp_path / "ck.npz")
-
-
-def _live_checkpoint(tmp_path, spi, **cfg_over):
-    """Bags of two hands and the checkpoint of a 'live' learner that used them interleaved, with
-    samples_per_iteration ``spi`` (a node parameter, not the section's 40) and learner settings
-    ``cfg_over`` (e.g. its seed)."""
-    keys = _two_hand_bags(tmp_path)
-    cfg = tmp_path / "learning.yaml"
-    cfg.write_text(SMALL)
-    order = [keys[3], keys[0], keys[4], keys[1], keys[2]]
-    live = training.LearnerSession(dict(_cfg(), **cfg_over), spi, "run")
-    by_key = {k: (tr, t) for k, tr, t in list(training.bag_episodes(tmp_path / "hand1"))
-              + list(training.bag_episodes(tmp_path / "hand2"))}
-    for k in order:
-        tr, t = by_key[k]
-        live.add_episode(k, tr, t.policy_ids, fleet.digest(tr, t.policy_ids))
-    live.save(tmp_path / "live.npz")
-    return live, cfg
 
 
 def test_order_replays_with_the_checkpoints_samples_per_iteration_and_settings(tmp_path, capsys):
