@@ -134,7 +134,7 @@ def _history(v, what):
     return v
 
 
-def learner_history(learner_spec, collector_specs, warn=None):
+def learner_history(learner_spec, collector_specs):
     """(ros_args to add to the learner, warning or None): the learner's samples reader must hold
     the writer histories of all hands at once (a restarted learner catching up with every hand;
     beyond its depth, acknowledged episodes are dropped without a trace). Unless the graph sets the
