@@ -1,6 +1,7 @@
 """The learner node against episode-samples messages nobody here wrote well: a publisher on the
 learner's topic sends a good episode, then wrong lengths, NaN, an oversized message, bytes that
-are no EpisodeSamples, a repeat and a conflicting repeat. The learner uses the good one once,
+are no EpisodeSamples, a repeat, a conflicting repeat, an action no executor sends and a key with a
+comma. The learner uses the good one once,
 names every rejection, and keeps running. And a publisher that is no collector: while it is there
 the learner takes nothing, and afterwards it catches up from the collector's history."""
 
@@ -52,6 +53,10 @@ def test_learner_uses_good_episodes_once_and_names_bad_ones(rclpy_context, ros_e
         pub.publish(b"\x00\x01\x00\x00" + b"\xff" * 64)  # not an EpisodeSamples
         pub.publish(fleet_io.to_msg(good))  # a repeat: skipped
         pub.publish(fleet_io.to_msg(_ep(seed=9)))  # the same key, other content: a conflict
+        wild = _ep("handx/run/episode_000006")
+        wild.transitions["a"][3, 0] = 1e200  # finite, but no executor's action (they are clipped to +-0.1)
+        pub.publish(fleet_io.to_msg(wild))
+        pub.publish(fleet_io.to_msg(_ep("handx/run/episode,7")))  # a comma would break episodes.csv
         later = _ep("handx/run/episode_000005", seed=5)
         pub.publish(fleet_io.to_msg(later))
         probe.wait_for(lambda: "episode_000005" in (tmp_path / "episodes.csv").read_text()
@@ -69,6 +74,9 @@ def test_learner_uses_good_episodes_once_and_names_bad_ones(rclpy_context, ros_e
     assert "more than max_episode_bytes 20000" in log
     assert "not a decodable EpisodeSamples message" in log
     assert "handx/run/episode_000001 arrived again with other content" in log
+    assert "handx/run/episode_000006 not used: transitions of handx/run/episode_000006: a row 3 = [1e+200" in log
+    assert "outside the action bounds" in log
+    assert "key 'handx/run/episode,7'" in log
     assert len(serialize_message(fleet_io.to_msg(_ep(n=400)))) > 20000
 
 
