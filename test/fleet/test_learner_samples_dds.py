@@ -1,8 +1,9 @@
 """The learner node against episode-samples messages nobody here wrote well: a publisher on the
 learner's topic sends a good episode, then wrong lengths, NaN, an oversized message, bytes that
-are no EpisodeSamples, a repeat, a conflicting repeat, an action no executor sends and a key with a
-comma. The learner uses the good one once, names every rejection, and keeps running. And a publisher that is no collector: while it is there
-the learner takes nothing, and afterwards it catches up from the collector's history."""
+are no EpisodeSamples, a repeat, a conflicting repeat, an action no executor sends and a key with
+a comma. The learner uses the good one once, names every rejection, and keeps running. And a
+publisher that is no collector: while it is there the learner takes nothing, and afterwards it
+catches up from the collector's history."""
 
 import sys
 from pathlib import Path
